@@ -1,0 +1,1 @@
+"""The ``torchfem`` command line: parses, wires designs to fabrication, prints, exits."""

@@ -1,0 +1,51 @@
+"""Printing for the CLI: a human summary table by default, one JSON object with ``--json``."""
+
+from __future__ import annotations
+
+import json
+import math
+import sys
+from typing import Any
+
+
+def _plain(value: Any) -> Any:
+    """JSON-safe version of numpy/torch scalars and arrays; non-finite floats become null."""
+    if hasattr(value, "tolist"):
+        value = value.tolist()
+    if isinstance(value, dict):
+        return {str(k): _plain(v) for k, v in value.items()}
+    if isinstance(value, list | tuple):
+        return [_plain(v) for v in value]
+    if isinstance(value, float) and not math.isfinite(value):
+        return None
+    return value
+
+
+def emit(result: dict, as_json: bool, title: str = "") -> None:
+    """Print ``result``: as one JSON object on stdout, or as an aligned key/value table."""
+    result = _plain(result)
+    if as_json:
+        json.dump(result, sys.stdout, allow_nan=False)
+        sys.stdout.write("\n")
+        return
+    if title:
+        print(title)
+    width = max((len(k) for k in result), default=0)
+    for key, value in result.items():
+        if isinstance(value, list) and len(value) > 8:
+            value = f"[{len(value)} values] ... {value[-1]}"
+        elif isinstance(value, float):
+            value = f"{value:.6g}"
+        elif isinstance(value, dict):
+            value = ", ".join(f"{k}={_short(v)}" for k, v in value.items())
+        print(f"  {key:<{width}}  {value}")
+
+
+def _short(v):
+    return f"{v:.4g}" if isinstance(v, float) else v
+
+
+def fail(message: str, code: int = 2) -> None:
+    """Exit with a one-line reason on stderr (no traceback for user mistakes)."""
+    print(f"torchfem: error: {message}", file=sys.stderr)
+    raise SystemExit(code)

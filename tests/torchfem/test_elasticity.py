@@ -1,0 +1,120 @@
+"""Solves, adjoints and the checks that guard them."""
+
+import pytest
+import torch
+from torch.autograd import gradcheck
+
+from torchfem import Elasticity, Grid, Isotropic, TorchFEMError, UnderConstrainedError
+from torchfem.linalg import available_backends, solve
+
+
+def cantilever2d(n=(6, 3)):
+    grid = Grid(n)
+    model = Elasticity(grid, Isotropic(1.0, 0.3))
+    model.fix(where=lambda x: x[:, 0] < 1e-9)
+    model.add_force(box=([n[0], 0], [n[0], 0]), force=[0.0, -1.0])
+    return grid, model
+
+
+@pytest.mark.parametrize("backend", available_backends())
+def test_backends_agree(backend):
+    grid, model = cantilever2d((10, 4))
+    scale = torch.rand(grid.n_cells) + 0.1
+    ref = model.solve(scale, backend="splu").u
+    assert torch.allclose(model.solve(scale, backend=backend).u, ref, rtol=1e-8, atol=1e-10)
+
+
+def test_gradcheck_solve_values_and_rhs():
+    grid, model = cantilever2d((3, 2))
+    asm = model.assembler
+    pattern = asm.pattern
+    # symmetric parametrisation: K is symmetric, so its values are perturbed in pairs
+    values = asm.values(model.element_stiffness(torch.rand(grid.n_cells) + 0.5))
+    key = pattern.row * pattern.n + pattern.col
+    tkey = pattern.col * pattern.n + pattern.row
+    transpose = torch.searchsorted(key, tkey)
+    b = torch.randn(pattern.n, 2)
+
+    def f(v, rhs):
+        return solve(pattern, 0.5 * (v + v[transpose]), rhs)
+
+    assert gradcheck(f, (values.clone().requires_grad_(), b.requires_grad_()))
+
+
+def test_gradcheck_compliance_wrt_cell_stiffness():
+    grid, model = cantilever2d((3, 2))
+    E = (torch.rand(grid.n_cells) + 0.5).requires_grad_()
+    assert gradcheck(lambda e: model.solve(e).compliance(), (E,))
+
+
+def test_gradcheck_displacements_wrt_nodes():
+    grid = Grid((2, 2, 1))
+    model = Elasticity(grid, Isotropic(1.0, 0.3))
+    model.fix(where=lambda x: x[:, 0] < 1e-9)
+    model.add_force(where=lambda x: x[:, 0] > 2 - 1e-9, force=[0.0, 0.0, -1.0])
+    nodes = (grid.nodes + 0.05 * torch.randn_like(grid.nodes)).requires_grad_()
+    assert gradcheck(lambda x: model.solve(nodes=x).u[0, -1], (nodes,))
+
+
+def test_gradcheck_von_mises_aggregates():
+    from torchfem import ks, p_norm
+
+    grid, model = cantilever2d((3, 2))
+    E = (torch.rand(grid.n_cells) + 0.5).requires_grad_()
+
+    def agg(e):
+        vm = model.solve(e).von_mises()[0, :, 0]
+        return torch.stack([p_norm(vm, 8.0), ks(vm, 10.0)])
+
+    assert gradcheck(agg, (E,))
+
+
+def test_compliance_gradient_needs_no_second_solve():
+    """Compliance's adjoint equals the forward solution (self-adjoint load)."""
+    grid, model = cantilever2d((8, 4))
+    E = torch.ones(grid.n_cells, requires_grad=True)
+    sol = model.solve(E)
+    sol.compliance().backward()
+    ue = sol.cell_displacements()[0].detach()
+    Ke = model.element_stiffness()
+    expected = -torch.einsum("ci,cij,cj->c", ue, Ke, ue)
+    assert torch.allclose(E.grad, expected, rtol=1e-10)
+
+
+def test_multiple_load_cases_are_columns():
+    grid, model = cantilever2d((6, 3))
+    model.add_force(box=([6, 3], [6, 3]), force=[1.0, 0.0], case=1)
+    sol = model.solve()
+    assert sol.u.shape == (2, grid.n_nodes, 2)
+    single = Elasticity(grid, Isotropic(1.0, 0.3))
+    single.fix(where=lambda x: x[:, 0] < 1e-9)
+    single.add_force(box=([6, 3], [6, 3]), force=[1.0, 0.0])
+    assert torch.allclose(sol.u[1], single.solve().u[0])
+    assert sol.compliance().shape == (2,)
+
+
+def test_under_constrained_reports_modes():
+    grid = Grid((4, 2))
+    model = Elasticity(grid)
+    model.fix(box=([0, 0], [0, 2]), dofs="x")
+    model.add_force(box=([4, 0], [4, 0]), force=[0, -1])
+    with pytest.raises(UnderConstrainedError, match="translation y"):
+        model.solve()
+    free = Elasticity(Grid((2, 2, 2)))
+    free.add_force(nodes=[0], force=[1.0, 0, 0])
+    with pytest.raises(UnderConstrainedError, match="6 rigid-body"):
+        free.solve()
+
+
+def test_bad_parameters_raise_clear_errors():
+    grid, model = cantilever2d((4, 2))
+    with pytest.raises(TorchFEMError, match="NaN"):
+        model.solve(torch.full((grid.n_cells,), float("nan")))
+    with pytest.raises(TorchFEMError, match="negative"):
+        model.solve(-torch.ones(grid.n_cells))
+    with pytest.raises(TorchFEMError, match="shape"):
+        model.solve(torch.ones(3))
+    with pytest.raises(TorchFEMError, match="Poisson"):
+        Isotropic(1.0, 0.5)
+    with pytest.raises(TorchFEMError, match="positive"):
+        Isotropic(-1.0, 0.3)

@@ -1,0 +1,319 @@
+"""Static linear elasticity: a mesh, a material law and boundary conditions, exposing
+displacements as differentiable functions of per-cell stiffness, material tensors or node
+coordinates.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from functools import cached_property
+
+import torch
+
+from . import quantities
+from .assembly import Assembler
+from .errors import TorchFEMError, UnderConstrainedError
+from .linalg import solve
+from .materials import Isotropic, Material
+from .mesh import Grid, Mesh
+
+_AXES = {"x": 0, "y": 1, "z": 2}
+
+
+class Elasticity:
+    """Linear elastic statics on a mesh.
+
+    Parameters
+    ----------
+    mesh : a :class:`~torchfem.Mesh` or :class:`~torchfem.Grid`.
+    material : a :class:`~torchfem.materials.Material` (default isotropic E=1, ν=0.3).
+    thickness : out-of-plane thickness for 2D meshes.
+    plane : ``"stress"`` or ``"strain"`` for 2D meshes.
+    backend : solver backend name or ``"auto"`` (see :func:`torchfem.linalg.available_backends`).
+
+    Example
+    -------
+    >>> import torch
+    >>> from torchfem import Elasticity, Grid
+    >>> model = Elasticity(Grid((4, 2)))
+    >>> model.fix(box=([0, 0], [0, 2]))                    # clamp x = 0
+    >>> model.add_force(box=([4, 0], [4, 0]), force=[0, -1])
+    >>> sol = model.solve(torch.ones(8))                   # per-cell stiffness scale
+    >>> round(float(sol.compliance()), 3)
+    20.664
+    """
+
+    def __init__(
+        self,
+        mesh: Mesh,
+        material: Material | None = None,
+        *,
+        thickness=1.0,
+        plane: str = "stress",
+        backend: str = "auto",
+    ):
+        self.mesh = mesh
+        self.material = material if material is not None else Isotropic()
+        self.thickness = thickness
+        self.plane = plane
+        self.backend = backend
+        self.fixed = torch.zeros(mesh.n_dofs, dtype=torch.bool, device=mesh.device)
+        self._forces: dict[int, torch.Tensor] = {}
+
+    # ------------------------------------------------------------------ boundary conditions
+    @property
+    def dim(self) -> int:
+        return self.mesh.dim
+
+    def _nodes(self, nodes, where, box):
+        if nodes is not None and (where is not None or box is not None):
+            raise TorchFEMError("give nodes, or where/box, not both")
+        if nodes is None and where is None and box is None:
+            raise TorchFEMError("select nodes by index, where=predicate or box=(lower, upper)")
+        sel = self.mesh.select_nodes(nodes if nodes is not None else where, box=box)
+        if len(sel) == 0:
+            raise TorchFEMError("the selection matched no nodes")
+        return sel
+
+    def _dof_axes(self, dofs) -> list[int]:
+        if dofs is None:
+            return list(range(self.dim))
+        axes = [_AXES[d] if isinstance(d, str) else int(d) for d in dofs]
+        if any(a < 0 or a >= self.dim for a in axes):
+            raise TorchFEMError(f"dofs must be axes in {'xyz'[: self.dim]}, got {dofs!r}")
+        return axes
+
+    def fix(self, nodes=None, *, where=None, box=None, dofs=None) -> Elasticity:
+        """Clamp the selected nodes (all components, or the axes in ``dofs``, e.g. ``"y"``)."""
+        sel = self._nodes(nodes, where, box)
+        for a in self._dof_axes(dofs):
+            self.fixed[sel * self.dim + a] = True
+        self.__dict__.pop("assembler", None)
+        return self
+
+    def add_force(self, nodes=None, *, force, where=None, box=None, case: int = 0) -> Elasticity:
+        """Add nodal forces: ``force`` (dim,) on every selected node, or (n_selected, dim)."""
+        sel = self._nodes(nodes, where, box)
+        f = torch.as_tensor(force, dtype=self.mesh.dtype, device=self.mesh.device)
+        if f.shape not in ((self.dim,), (len(sel), self.dim)):
+            raise TorchFEMError(
+                f"force must have shape ({self.dim},) or ({len(sel)}, {self.dim}), "
+                f"got {tuple(f.shape)}"
+            )
+        F = self._case(case).view(-1, self.dim)
+        F.index_add_(0, sel, f.expand(len(sel), self.dim))
+        return self
+
+    def add_traction(self, faces: torch.Tensor, traction, case: int = 0) -> Elasticity:
+        """Add consistent nodal loads ∫ N t dA of a traction (force per area; per length on 2D
+        edges) on boundary ``faces`` (from :meth:`Mesh.select_faces`)."""
+        if len(faces) == 0:
+            raise TorchFEMError("no faces selected for the traction")
+        t = torch.as_tensor(traction, dtype=self.mesh.dtype, device=self.mesh.device)
+        face_el = self.mesh.element.face_element(tuple(range(faces.shape[1])))
+        loads = face_el.face_load(self.mesh.nodes[faces], t)
+        if self.dim == 2:
+            loads = loads * self._thickness_scalar()
+        F = self._case(case).view(-1, self.dim)
+        F.index_add_(0, faces.reshape(-1), loads.reshape(-1, self.dim))
+        return self
+
+    def _thickness_scalar(self) -> float:
+        if isinstance(self.thickness, torch.Tensor) and self.thickness.dim() > 0:
+            raise TorchFEMError("tractions on 2D meshes need a scalar thickness")
+        return float(self.thickness)
+
+    def _case(self, case: int) -> torch.Tensor:
+        if case not in self._forces:
+            self._forces[case] = torch.zeros(
+                self.mesh.n_dofs, dtype=self.mesh.dtype, device=self.mesh.device
+            )
+        return self._forces[case]
+
+    @property
+    def forces(self) -> torch.Tensor:
+        """Load cases as (n_cases, n_dofs); cases are numbered 0 … n_cases − 1."""
+        if not self._forces:
+            raise TorchFEMError("no loads: call add_force or add_traction first")
+        n = max(self._forces) + 1
+        return torch.stack([self._case(c) for c in range(n)])
+
+    # ------------------------------------------------------------------ stiffness
+    @cached_property
+    def assembler(self) -> Assembler:
+        self.check_constraints()
+        return Assembler(self.mesh.cell_dofs, ~self.fixed)
+
+    def voigt(self, C: torch.Tensor | None = None) -> torch.Tensor:
+        """The material's Voigt tensor (n, nv, nv) for this dimension, or ``C`` if given."""
+        if C is not None:
+            return torch.as_tensor(C, dtype=self.mesh.dtype, device=self.mesh.device)
+        return self.material.voigt(self.dim, self.plane).to(self.mesh.dtype).to(self.mesh.device)
+
+    @cached_property
+    def _reference_stiffness(self) -> torch.Tensor:
+        """One element matrix shared by every cell of a Grid with a uniform material."""
+        return self.mesh.element.stiffness(
+            self.mesh.reference_cell(), self.voigt()[0], self.thickness
+        )
+
+    def _shared_matrix(self, C, nodes) -> bool:
+        uniform = (
+            C is None
+            and self.voigt().shape[0] == 1
+            and not (isinstance(self.thickness, torch.Tensor) and self.thickness.dim() > 0)
+        )
+        return isinstance(self.mesh, Grid) and nodes is None and uniform
+
+    def element_stiffness(self, scale=None, *, C=None, nodes=None) -> torch.Tensor:
+        """Element stiffness matrices (n_cells, kd, kd).
+
+        ``scale`` (n_cells,) multiplies each cell's matrix (SIMP-style design variables); ``C``
+        (n_cells, nv, nv) replaces the material per cell; ``nodes`` (n_nodes, dim) replaces the
+        coordinates (shape derivatives). Each may carry gradients.
+        """
+        if self._shared_matrix(C, nodes):
+            Ke = self._reference_stiffness.expand(self.mesh.n_cells, -1, -1)
+        else:
+            Ke = self.mesh.element.stiffness(
+                self.mesh.cell_coords(nodes), self.voigt(C), self.thickness
+            )
+        if scale is not None:
+            scale = self._check_scale(scale)
+            Ke = Ke * scale[:, None, None]
+        return Ke
+
+    def _check_scale(self, scale) -> torch.Tensor:
+        scale = torch.as_tensor(scale, dtype=self.mesh.dtype, device=self.mesh.device)
+        if scale.shape != (self.mesh.n_cells,):
+            raise TorchFEMError(
+                f"scale must have shape ({self.mesh.n_cells},), got {tuple(scale.shape)}"
+            )
+        if not torch.isfinite(scale).all():
+            raise TorchFEMError("scale contains NaN or inf")
+        if (scale < 0).any():
+            raise TorchFEMError(f"negative stiffness scale (min {float(scale.min()):.3g})")
+        return scale
+
+    # ------------------------------------------------------------------ solve
+    def solve(self, scale=None, *, C=None, nodes=None, forces=None, backend=None) -> Solution:
+        """Displacements for every load case.
+
+        Parameters
+        ----------
+        scale, C, nodes : design parameters, see :meth:`element_stiffness`.
+        forces : optional (n_dofs,) or (n_cases, n_dofs) loads replacing the model's (may carry
+            gradients, e.g. self-weight).
+        backend : overrides the model's backend for this call.
+
+        Returns
+        -------
+        Solution with ``u`` of shape (n_cases, n_nodes, dim).
+        """
+        F = self.forces if forces is None else torch.as_tensor(forces, dtype=self.mesh.dtype)
+        F = F.reshape(-1, self.mesh.n_dofs)
+        asm = self.assembler
+        Ke = self.element_stiffness(scale, C=C, nodes=nodes)
+        values = asm.values(Ke)
+        b = asm.reduce(F).T.contiguous()  # (n_free, n_cases)
+        x = solve(asm.pattern, values, b, backend or self.backend, **self._solver_context())
+        u = asm.expand(x.T.contiguous())
+        n = self.mesh.n_nodes
+        return Solution(
+            u.reshape(-1, n, self.dim), F.reshape(-1, n, self.dim), self, scale, C, nodes
+        )
+
+    def _solver_context(self) -> dict:
+        return {
+            "dim": self.dim,
+            "near_nullspace": self.assembler.reduce(
+                quantities.rigid_body_modes(self.mesh.nodes).T
+            ).T,
+        }
+
+    # ------------------------------------------------------------------ checks
+    def check_constraints(self) -> None:
+        """Raise :class:`UnderConstrainedError` naming the rigid-body modes that the fixed dofs
+        leave free, for each connected part of the mesh."""
+        names = quantities.rigid_mode_names(self.dim)
+        for nodes in quantities.connected_node_sets(self.mesh):
+            R = quantities.rigid_body_modes(self.mesh.nodes[nodes])  # (n * dim, n_modes)
+            dofs = nodes[:, None] * self.dim + torch.arange(self.dim, device=nodes.device)
+            Rf = R[self.fixed[dofs.reshape(-1)]]
+            s = torch.linalg.svdvals(Rf) if len(Rf) else R.new_zeros(0)
+            left = R.shape[1] - int((s > 1e-9 * max(1.0, float(s.max()) if len(s) else 0.0)).sum())
+            if left == 0:
+                continue
+            pure = [
+                names[i]
+                for i in range(R.shape[1])
+                if len(Rf) == 0 or float(Rf[:, i].abs().max()) < 1e-12
+            ]
+            part = (
+                ""
+                if len(nodes) == self.mesh.n_nodes
+                else f" (in the part containing node {int(nodes[0])})"
+            )
+            raise UnderConstrainedError(
+                f"structure is under-constrained{part}: {left} rigid-body mode(s) left free "
+                f"({', '.join(pure) if pure else 'a combination of rigid motions'}); fix more dofs"
+            )
+
+
+@dataclass(frozen=True)
+class Solution:
+    """Displacements ``u`` (n_cases, n_nodes, dim) under loads ``f`` (same shape), with the
+    design parameters they were computed for. Quantities are differentiable in those parameters.
+    """
+
+    u: torch.Tensor
+    f: torch.Tensor
+    model: Elasticity
+    scale: torch.Tensor | None = None
+    C: torch.Tensor | None = None
+    nodes: torch.Tensor | None = None
+
+    def compliance(self) -> torch.Tensor:
+        """fᵀu: a scalar for one load case, (n_cases,) otherwise."""
+        c = (self.f * self.u).sum(dim=(1, 2))
+        return c[0] if len(c) == 1 else c
+
+    def cell_displacements(self) -> torch.Tensor:
+        """Displacements per cell's dofs (n_cases, n_cells, kd)."""
+        return self.u.reshape(len(self.u), -1)[:, self.model.mesh.cell_dofs]
+
+    def strain_energy(self) -> torch.Tensor:
+        """Strain energy ½ u_eᵀ K_e u_e per cell, (n_cases, n_cells)."""
+        ue = self.cell_displacements()
+        Ke = self.model.element_stiffness(self.scale, C=self.C, nodes=self.nodes)
+        return 0.5 * torch.einsum("lci,cij,lcj->lc", ue, Ke, ue)
+
+    def strain(self, at: str = "centroid") -> torch.Tensor:
+        """Voigt strains (n_cases, n_cells, n_points, nv) at ``"centroid"`` or ``"gauss"``
+        points (engineering shear)."""
+        mesh = self.model.mesh
+        el = mesh.element
+        pts = el.centroid if at == "centroid" else el.rule(el.stiffness_degree)[0]
+        if at not in ("centroid", "gauss"):
+            raise TorchFEMError(f"at must be 'centroid' or 'gauss', got {at!r}")
+        dNdx, _, _ = el.gradients(mesh.cell_coords(self.nodes), points=pts)
+        B = el.strain_displacement(dNdx)  # (c, q, nv, kd)
+        return torch.einsum("cqvi,lci->lcqv", B, self.cell_displacements())
+
+    def stress(self, at: str = "centroid") -> torch.Tensor:
+        """Voigt stresses (n_cases, n_cells, n_points, nv) at ``"centroid"``/``"gauss"`` points,
+        or (n_cases, n_nodes, nv) averaged over the cells around each node for ``"nodes"``.
+        ``scale`` multiplies the stress of each cell (as it does its stiffness)."""
+        if at == "nodes":
+            return quantities.average_to_nodes(self.model.mesh, self.stress("centroid")[:, :, 0])
+        eps = self.strain(at)
+        C = self.model.voigt(self.C)
+        C = C.expand(self.model.mesh.n_cells, -1, -1) if C.shape[0] == 1 else C
+        sig = torch.einsum("cvw,lcqw->lcqv", C, eps)
+        if self.scale is not None:
+            sig = sig * self.scale[None, :, None, None]
+        return sig
+
+    def von_mises(self, at: str = "centroid") -> torch.Tensor:
+        """Von Mises stress at the same points as :meth:`stress` (last axis dropped)."""
+        return quantities.von_mises(self.stress(at), plane=self.model.plane)

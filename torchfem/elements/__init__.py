@@ -1,0 +1,48 @@
+"""Element families, batched over cells.
+
+:func:`element_for` maps a meshio cell type name to its element.
+"""
+
+from .base import Element
+from .hexa import Hexa8
+from .quad import Line2, Quad4
+
+_REGISTRY: dict[str, type[Element]] = {}
+
+
+def register(cls: type[Element]) -> type[Element]:
+    """Make an element class available to :func:`element_for` under its ``cell_type``."""
+    _REGISTRY[cls.cell_type] = cls
+    return cls
+
+
+for _cls in (Line2, Quad4, Hexa8):
+    register(_cls)
+
+
+def element_for(cell_type: str) -> Element:
+    """The element for a meshio cell type name (``"quad"``, ``"hexahedron"``, ``"tetra"`` …)."""
+    from ..errors import TorchFEMError
+
+    try:
+        return _REGISTRY[cell_type]()
+    except KeyError:
+        raise TorchFEMError(
+            f"unsupported cell type {cell_type!r}; supported: {sorted(_REGISTRY)}"
+        ) from None
+
+
+def cell_type_for(dim: int, nodes_per_cell: int) -> str:
+    """Infer the cell type from the space dimension and the number of nodes per cell."""
+    from ..errors import TorchFEMError
+
+    for cls in _REGISTRY.values():
+        if cls.dim == dim and len(cls.ref_nodes) == nodes_per_cell:
+            return cls.cell_type
+    raise TorchFEMError(
+        f"no {dim}D element with {nodes_per_cell} nodes; pass cell_type explicitly "
+        f"(supported: {sorted(_REGISTRY)})"
+    )
+
+
+__all__ = ["Element", "Hexa8", "Line2", "Quad4", "cell_type_for", "element_for", "register"]

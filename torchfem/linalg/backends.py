@@ -1,0 +1,274 @@
+"""Linear solver backends behind one interface.
+
+``factorize(pattern, values, backend, **context)`` returns a :class:`Solver` whose ``solve(b)``
+accepts (n,) or (n, k) tensors and may be called many times (forward and adjoint). Direct backends
+factorize once; iterative ones keep their preconditioner. ``context`` carries optional structure
+that some backends exploit (``near_nullspace`` rigid-body modes for AMG, a ``multigrid`` hierarchy
+for structured grids); backends ignore what they do not use.
+"""
+
+from __future__ import annotations
+
+import importlib.util
+import os
+import weakref
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+import numpy as np
+import torch
+
+from ..errors import ConvergenceError, TorchFEMError, UnderConstrainedError
+from .pattern import SparsePattern
+
+_BACKENDS: dict[str, Callable[..., Solver]] = {}
+
+
+def register_backend(name: str):
+    """Decorator: register ``factory(pattern, values, **context) -> Solver`` under ``name``."""
+
+    def wrap(factory):
+        _BACKENDS[name] = factory
+        return factory
+
+    return wrap
+
+
+def available_backends() -> list[str]:
+    """Backends whose dependencies are installed."""
+    out = []
+    for name in _BACKENDS:
+        dep = _DEPENDENCY.get(name)
+        if dep is None or importlib.util.find_spec(dep) is not None:
+            out.append(name)
+    return out
+
+
+_DEPENDENCY = {"pardiso": "pypardiso", "amg": "pyamg", "cholmod": "sksparse"}
+
+
+@dataclass
+class Solver:
+    """A prepared solver for one matrix. ``info`` collects statistics (iterations, residuals)."""
+
+    apply: Callable[[torch.Tensor], torch.Tensor]
+    name: str
+    info: dict = field(default_factory=dict)
+
+    def solve(self, b: torch.Tensor) -> torch.Tensor:
+        x = self.apply(b)
+        if not torch.isfinite(x).all():
+            raise UnderConstrainedError(
+                f"{self.name} solve produced non-finite values: the stiffness matrix is singular "
+                "(free rigid-body modes, or cells with zero stiffness)"
+            )
+        return x
+
+
+def choose_backend(pattern: SparsePattern, values: torch.Tensor, **context) -> str:
+    """The default backend, chosen by device and size (see docs/performance.md for the timings
+    behind these thresholds)."""
+    if values.device.type != "cpu":
+        return "multigrid" if "multigrid" in context and "multigrid" in _BACKENDS else "pcg"
+    if context.get("multigrid") is not None and "multigrid" in _BACKENDS and pattern.n > 60_000:
+        return "multigrid"
+    if pattern.n > 300_000 and context.get("dim", 2) == 3 and "amg" in available_backends():
+        return "amg"
+    return "pardiso" if "pardiso" in available_backends() else "splu"
+
+
+def factorize(pattern: SparsePattern, values: torch.Tensor, backend: str = "auto", **context):
+    """Prepare a solver for the matrix (pattern, values). ``backend`` is a name from
+    :func:`available_backends` or ``"auto"``."""
+    if not torch.isfinite(values).all():
+        raise TorchFEMError("stiffness matrix has NaN or inf entries: check the design parameters")
+    name = choose_backend(pattern, values, **context) if backend == "auto" else backend
+    if name not in _BACKENDS:
+        raise TorchFEMError(f"unknown solver backend {name!r}; available: {available_backends()}")
+    if name not in available_backends():
+        raise TorchFEMError(
+            f"solver backend {name!r} needs the package {_DEPENDENCY[name]!r}: "
+            f"pip install {_DEPENDENCY[name]}"
+        )
+    return _BACKENDS[name](pattern, values.detach(), **context)
+
+
+def _to_numpy(b: torch.Tensor) -> np.ndarray:
+    return b.detach().cpu().double().numpy()
+
+
+def _from_numpy(x: np.ndarray, like: torch.Tensor) -> torch.Tensor:
+    return torch.from_numpy(np.ascontiguousarray(x)).to(dtype=like.dtype, device=like.device)
+
+
+# ---------------------------------------------------------------------------- direct backends
+@register_backend("pardiso")
+def _pardiso(pattern, values, **context):
+    """Intel MKL PARDISO (pypardiso), symmetric positive definite mode on the upper triangle."""
+    import scipy.sparse as sp
+    from pypardiso import PyPardisoSolver
+
+    _locate_mkl()
+    A = sp.triu(pattern.scipy(values), format="csr")
+    A.sort_indices()
+    ps = PyPardisoSolver(mtype=2)
+    ps.set_iparm(1, 1)  # use the iparm values below, not defaults
+    ps.set_iparm(2, 3)  # parallel nested dissection (METIS)
+    try:
+        ps.factorize(A)
+    except Exception as exc:  # pypardiso raises on non-positive pivots
+        raise UnderConstrainedError(f"PARDISO factorization failed: {exc}") from None
+
+    def apply(b):
+        return _from_numpy(ps.solve(A, _to_numpy(b)), b)
+
+    solver = Solver(apply, "pardiso")
+    weakref.finalize(solver, ps.free_memory, True)  # release MKL's factor with the solver
+    return solver
+
+
+def _locate_mkl() -> None:
+    """pypardiso searches the whole environment for libmkl_rt on every solver it creates
+    (~0.5 s); find it once and tell it through its environment variable."""
+    if os.environ.get("PYPARDISO_MKL_RT"):
+        return
+    import glob
+    import sys
+
+    found = sorted(glob.glob(f"{sys.prefix}/lib/libmkl_rt.so*"), key=len)
+    if found:
+        os.environ["PYPARDISO_MKL_RT"] = found[0]
+
+
+@register_backend("splu")
+def _splu(pattern, values, **context):
+    """SciPy's SuperLU, always available; slower than PARDISO on large systems."""
+    from scipy.sparse.linalg import splu
+
+    try:
+        lu = splu(pattern.scipy(values).tocsc(), permc_spec="MMD_AT_PLUS_A")
+    except RuntimeError as exc:
+        raise UnderConstrainedError(
+            f"SuperLU factorization failed ({exc}): singular matrix"
+        ) from None
+    return Solver(lambda b: _from_numpy(lu.solve(_to_numpy(b)), b), "splu")
+
+
+@register_backend("cholmod")
+def _cholmod(pattern, values, **context):
+    """CHOLMOD supernodal Cholesky through scikit-sparse (needs libsuitesparse)."""
+    from sksparse.cholmod import CholmodNotPositiveDefiniteError, cholesky
+
+    try:
+        f = cholesky(pattern.scipy(values).tocsc())
+    except CholmodNotPositiveDefiniteError as exc:
+        raise UnderConstrainedError(f"CHOLMOD: matrix not positive definite ({exc})") from None
+    return Solver(lambda b: _from_numpy(f(_to_numpy(b)), b), "cholmod")
+
+
+# ---------------------------------------------------------------------------- iterative
+def pcg(matvec, b, precond, *, rtol=1e-10, max_iter=None, x0=None, name="pcg", info=None):
+    """Preconditioned conjugate gradients on torch tensors, batched over right-hand sides.
+
+    ``b`` is (n,) or (n, k); columns iterate together with their own step sizes. Stops when every
+    column's recursive residual is below ``rtol`` · ‖b‖, then checks the *true* residual
+    ‖b − A x‖ and raises :class:`ConvergenceError` if it is above 10 · rtol · ‖b‖ (a recursive
+    residual can drift below tolerance while the true one does not).
+    """
+    vec = b.dim() == 1
+    B = b[:, None] if vec else b
+    n = B.shape[0]
+    max_iter = max_iter or max(100, 10 * int(n**0.5))
+    bnorm = torch.linalg.vector_norm(B, dim=0)
+    bnorm = torch.where(bnorm > 0, bnorm, torch.ones_like(bnorm))
+    X = torch.zeros_like(B) if x0 is None else (x0[:, None] if vec else x0).clone()
+    R = B - matvec(X) if x0 is not None else B.clone()
+    Z = precond(R)
+    P = Z.clone()
+    rz = (R * Z).sum(0)
+    it = 0
+    rel = torch.linalg.vector_norm(R, dim=0) / bnorm
+    while it < max_iter and (rel > rtol).any():
+        AP = matvec(P)
+        pAp = (P * AP).sum(0)
+        if (pAp <= 0).any():
+            raise UnderConstrainedError(
+                f"{name}: matrix is not positive definite (pᵀAp ≤ 0 at iteration {it}); "
+                "the structure may be under-constrained"
+            )
+        alpha = rz / pAp
+        X = X + alpha * P
+        R = R - alpha * AP
+        Z = precond(R)
+        rz_new = (R * Z).sum(0)
+        P = Z + (rz_new / rz) * P
+        rz = rz_new
+        it += 1
+        rel = torch.linalg.vector_norm(R, dim=0) / bnorm
+    true = torch.linalg.vector_norm(B - matvec(X), dim=0) / bnorm
+    if info is not None:
+        info.update(iterations=it, residual=float(true.max()))
+    if not torch.isfinite(true).all() or (true > 10 * rtol).any():
+        raise ConvergenceError(
+            f"{name} did not converge: true relative residual {float(true.max()):.2e} after {it} "
+            f"iterations (tolerance {rtol:.0e}); raise max_iter or use a direct backend"
+        )
+    return X[:, 0] if vec else X
+
+
+@register_backend("pcg")
+def _pcg(pattern, values, *, rtol=1e-10, max_iter=None, **context):
+    """Jacobi-preconditioned CG with torch sparse CSR products; runs on CPU and CUDA."""
+    A = pattern.torch(values)
+    inv_diag = 1.0 / pattern.diagonal(values)
+    if (inv_diag <= 0).any() or not torch.isfinite(inv_diag).all():
+        raise UnderConstrainedError("matrix has non-positive diagonal entries")
+    info: dict = {}
+
+    def apply(b):
+        return pcg(
+            lambda x: A @ x,
+            b,
+            lambda r: inv_diag[:, None] * r,
+            rtol=rtol,
+            max_iter=max_iter,
+            name="pcg",
+            info=info,
+        )
+
+    return Solver(apply, "pcg", info)
+
+
+@register_backend("amg")
+def _amg(pattern, values, *, rtol=1e-10, max_iter=None, near_nullspace=None, **context):
+    """CG preconditioned by pyamg smoothed aggregation (rigid-body modes as near-nullspace)."""
+    import pyamg
+
+    A = pattern.scipy(values)
+    B = None if near_nullspace is None else _to_numpy(near_nullspace)
+    ml = pyamg.smoothed_aggregation_solver(
+        A, B=B, strength=("symmetric", {"theta": 0.0}), max_coarse=2000
+    )
+    M = ml.aspreconditioner(cycle="V")
+    info: dict = {"levels": len(ml.levels)}
+
+    def matvec(x):
+        return torch.from_numpy(A @ x.numpy())
+
+    def precond(r):
+        r_np = r.numpy()
+        return torch.from_numpy(np.stack([M @ r_np[:, j] for j in range(r_np.shape[1])], 1))
+
+    def apply(b):
+        x = pcg(
+            matvec,
+            b.detach().cpu().double(),
+            precond,
+            rtol=rtol,
+            max_iter=max_iter,
+            name="amg",
+            info=info,
+        )
+        return x.to(b)
+
+    return Solver(apply, "amg", info)

@@ -1,0 +1,60 @@
+"""CSR sparsity pattern of a square matrix, shared by assembly and the solver backends."""
+
+from __future__ import annotations
+
+import warnings
+from dataclasses import dataclass
+from functools import cached_property
+
+import numpy as np
+import torch
+
+
+@dataclass(frozen=True, eq=False)
+class SparsePattern:
+    """Structure of an n × n CSR matrix: ``crow`` (n+1,), ``col`` (nnz,), ``row`` (nnz,)."""
+
+    crow: torch.Tensor
+    col: torch.Tensor
+    row: torch.Tensor
+    n: int
+
+    @property
+    def nnz(self) -> int:
+        return len(self.col)
+
+    def torch(self, values: torch.Tensor) -> torch.Tensor:
+        """A torch sparse CSR tensor with these values (works on CPU and CUDA)."""
+        with warnings.catch_warnings():  # "CSR support is in beta": we rely only on A @ x
+            warnings.simplefilter("ignore", UserWarning)
+            return torch.sparse_csr_tensor(
+                self.crow, self.col, values, (self.n, self.n), check_invariants=False
+            )
+
+    def scipy(self, values: torch.Tensor):
+        """A scipy.sparse CSR matrix (CPU, float64) with these values."""
+        import scipy.sparse as sp
+
+        return sp.csr_matrix(
+            (values.detach().cpu().double().numpy(), self._col_np, self._crow_np),
+            shape=(self.n, self.n),
+        )
+
+    def diagonal(self, values: torch.Tensor) -> torch.Tensor:
+        """The matrix diagonal (n,)."""
+        return values[self.diagonal_slots]
+
+    @cached_property
+    def diagonal_slots(self) -> torch.Tensor:
+        pos = torch.nonzero(self.row == self.col).reshape(-1)
+        if len(pos) != self.n:
+            raise ValueError("pattern has structurally zero diagonal entries")
+        return pos
+
+    @cached_property
+    def _crow_np(self) -> np.ndarray:
+        return self.crow.cpu().numpy().astype(np.int32 if self.nnz < 2**31 else np.int64)
+
+    @cached_property
+    def _col_np(self) -> np.ndarray:
+        return self.col.cpu().numpy().astype(np.int32 if self.nnz < 2**31 else np.int64)

@@ -33,5 +33,6 @@ nav:
   - User guide:
       - Getting started: guide/getting-started.md
   - Verification: verification.md
+  - Result directories: results.md
   - API reference:
       - torchfem: api/torchfem.md

@@ -112,7 +112,8 @@ class Mesh:
     def to(self, device=None, dtype=None) -> Mesh:
         """A copy on another device / float dtype (cells stay long)."""
         new = object.__new__(type(self))
-        new.__dict__.update({k: v for k, v in self.__dict__.items() if k != "cell_dofs"})
+        cached = {"cell_dofs", "boundary_faces"}  # device-bound caches are rebuilt lazily
+        new.__dict__.update({k: v for k, v in self.__dict__.items() if k not in cached})
         new.nodes = self.nodes.to(device=device, dtype=dtype)
         new.cells = self.cells.to(device=device)
         return new

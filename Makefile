@@ -6,7 +6,7 @@ EXTRAS ?= all,dev,docs
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: demo test docs lint format bench clean
+.PHONY: demo test docs lint format bench bench-peer clean
 
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -34,7 +34,13 @@ format: $(STAMP)
 	$(BIN)/ruff check --fix .
 
 bench: $(STAMP)
-	$(BIN)/python benchmarks/bench_core.py
+	$(BIN)/python benchmarks/bench_core.py --compare $(BENCH_ARGS)
+
+# PyPI's torch-fem also imports as `torchfem`: it lives in its own venv under .bench/
+bench-peer: $(STAMP)
+	test -x .bench/venv/bin/python || ($(PYTHON) -m venv .bench/venv && \
+		.bench/venv/bin/pip install -q "$(TORCH_SPEC)" && .bench/venv/bin/pip install -q torch-fem)
+	.bench/venv/bin/python benchmarks/bench_vs_torchfem_peer.py $(BENCH_ARGS)
 
 clean:
 	rm -rf $(VENV) out site

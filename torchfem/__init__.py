@@ -4,13 +4,14 @@ The physics layer of the toolkit: meshes, elements, materials, sparse assembly, 
 solves and eigen-solves, and the quantities designs are built from.
 """
 
-from . import elements, linalg, materials, quantities
+from . import elements, filters, interpolation, linalg, materials, mesh_tools, optim, quantities
 from .assembly import Assembler
 from .elasticity import Elasticity, Solution
 from .errors import ConvergenceError, TorchFEMError, UnderConstrainedError
 from .materials import Anisotropic, Cubic, Isotropic, Orthotropic
 from .mesh import Grid, Mesh
-from .quantities import ks, mass_properties, p_norm, von_mises
+from .modal import Modal, Modes
+from .quantities import ks, mass_properties, p_norm, surface_mass_properties, von_mises
 
 __version__ = "0.1.0"
 
@@ -23,16 +24,23 @@ __all__ = [
     "Grid",
     "Isotropic",
     "Mesh",
+    "Modal",
+    "Modes",
     "Orthotropic",
     "Solution",
     "TorchFEMError",
     "UnderConstrainedError",
     "elements",
+    "filters",
+    "interpolation",
     "ks",
     "linalg",
     "mass_properties",
+    "optim",
     "materials",
+    "mesh_tools",
     "p_norm",
     "quantities",
+    "surface_mass_properties",
     "von_mises",
 ]

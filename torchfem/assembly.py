@@ -25,21 +25,14 @@ class Assembler:
         n = len(self.free_dofs)
         index = torch.full(free.shape, -1, dtype=torch.long, device=device)
         index[self.free_dofs] = torch.arange(n, device=device)
-        local = index[cell_dofs]  # (m, kd) reduced dof or -1
-        kd = local.shape[1]
-        r = local[:, :, None].expand(-1, kd, kd).reshape(-1)
-        c = local[:, None, :].expand(-1, kd, kd).reshape(-1)
-        keep = (r >= 0) & (c >= 0)
+        block = _block_size(cell_dofs)
+        if block > 1:
+            crow, cols, rows, slot, keep = _blocked_pattern(cell_dofs, index, block)
+        else:
+            crow, cols, rows, slot, keep = _scalar_pattern(cell_dofs, index)
         self._all_kept = bool(keep.all())
         self._keep = None if self._all_kept else keep
-        key = r[keep] * n + c[keep]
-        unique, slot = torch.unique(key, return_inverse=True)  # sorted: CSR order
-        del key
-        rows, cols = unique // n, unique % n
-        crow = torch.zeros(n + 1, dtype=torch.long, device=device)
-        crow[1:] = torch.cumsum(torch.bincount(rows, minlength=n), 0)
-        small = len(unique) < 2**31
-        self._slot = slot.to(torch.int32) if small else slot
+        self._slot = slot.to(torch.int32) if len(cols) < 2**31 else slot
         self.pattern = SparsePattern(crow, cols, rows, n)
 
     @property
@@ -67,3 +60,88 @@ class Assembler:
             if reduced.dim() == 1
             else full.index_copy(full.dim() - 1, self.free_dofs, reduced)
         )
+
+
+def _block_size(cell_dofs: torch.Tensor) -> int:
+    """Dofs per node if ``cell_dofs`` is node-interleaved (node · d + axis), else 1."""
+    m, kd = cell_dofs.shape
+    for d in (3, 2):
+        if kd % d:
+            continue
+        blocks = cell_dofs.reshape(m, kd // d, d)
+        first = blocks[..., :1]
+        ar = torch.arange(d, device=cell_dofs.device)
+        if bool((first % d == 0).all()) and bool((blocks == first + ar).all()):
+            return d
+    return 1
+
+
+def _scalar_pattern(cell_dofs, index):
+    """Pattern from all (row, col) dof pairs of every cell (sorts m · kd² keys)."""
+    n = int((index >= 0).sum())
+    local = index[cell_dofs]  # (m, kd) reduced dof or -1
+    kd = local.shape[1]
+    r = local[:, :, None].expand(-1, kd, kd).reshape(-1)
+    c = local[:, None, :].expand(-1, kd, kd).reshape(-1)
+    keep = (r >= 0) & (c >= 0)
+    key = r[keep] * n + c[keep]
+    del r, c
+    unique, slot = torch.unique(key, return_inverse=True)  # sorted: CSR order
+    del key
+    rows, cols = unique // n, unique % n
+    crow = torch.zeros(n + 1, dtype=torch.long, device=cell_dofs.device)
+    crow[1:] = torch.cumsum(torch.bincount(rows, minlength=n), 0)
+    return crow, cols, rows, slot, keep
+
+
+def _blocked_pattern(cell_dofs, index, d):
+    """Pattern from node pairs (d² fewer keys to sort than dof pairs), expanded to d × d blocks
+    of dofs and restricted to free dofs; element entries map to CSR slots arithmetically."""
+    device = cell_dofs.device
+    m, kd = cell_dofs.shape
+    k = kd // d
+    nodes = cell_dofs[:, ::d] // d  # (m, k)
+    n_nodes = index.shape[0] // d
+    a = nodes[:, :, None].expand(-1, k, k).reshape(-1)
+    b = nodes[:, None, :].expand(-1, k, k).reshape(-1)
+    pair, pair_slot = torch.unique(a * n_nodes + b, return_inverse=True)
+    del b
+    prow, pcol = pair // n_nodes, pair % n_nodes
+    deg = torch.bincount(prow, minlength=n_nodes)
+    nptr = torch.zeros(n_nodes + 1, dtype=torch.long, device=device)
+    nptr[1:] = torch.cumsum(deg, 0)
+    # full-dof CSR: row i·d + p holds, for each neighbour j (sorted), columns j·d + q
+    ar = torch.arange(d, device=device)
+    full_rows = (prow[:, None, None] * d + ar[None, :, None]).expand(-1, d, d)
+    full_cols = (pcol[:, None, None] * d + ar[None, None, :]).expand(-1, d, d)
+    pos = (torch.arange(len(pair), device=device) - nptr[prow])[:, None, None]
+    full_slot = (
+        d * d * nptr[prow][:, None, None]
+        + ar[None, :, None] * (deg[prow][:, None, None] * d)
+        + pos * d
+        + ar[None, None, :]
+    )
+    n_full = int(d * d * len(pair))
+    rows_f = torch.empty(n_full, dtype=torch.long, device=device)
+    cols_f = torch.empty(n_full, dtype=torch.long, device=device)
+    rows_f[full_slot.reshape(-1)] = full_rows.reshape(-1)
+    cols_f[full_slot.reshape(-1)] = full_cols.reshape(-1)
+    keep_f = (index[rows_f] >= 0) & (index[cols_f] >= 0)
+    reduced = torch.cumsum(keep_f, 0) - 1  # slot among kept entries, same order
+    rows, cols = index[rows_f[keep_f]], index[cols_f[keep_f]]
+    n = int((index >= 0).sum())
+    crow = torch.zeros(n + 1, dtype=torch.long, device=device)
+    crow[1:] = torch.cumsum(torch.bincount(rows, minlength=n), 0)
+    # each element entry (a·d + p, b·d + q) -> full slot -> reduced slot
+    pr = prow[pair_slot]  # (m·k·k,) row node of each element node pair
+    base = (d * d * nptr[pr] + (pair_slot - nptr[pr]) * d).reshape(m, k, 1, k, 1)
+    stride = (deg[pr] * d).reshape(m, k, 1, k, 1)
+    del pr
+    p_ = ar.reshape(1, 1, d, 1, 1)
+    q_ = ar.reshape(1, 1, 1, 1, d)
+    elem_full = torch.addcmul(base + q_, stride, p_).reshape(-1)
+    if bool(keep_f.all()):
+        return crow, cols, rows, elem_full, torch.ones(1, dtype=torch.bool, device=device)
+    keep = keep_f[elem_full]
+    slot = reduced[elem_full[keep]]
+    return crow, cols, rows, slot, keep

@@ -14,10 +14,12 @@ from . import quantities
 from .assembly import Assembler
 from .errors import TorchFEMError, UnderConstrainedError
 from .linalg import solve
+from .linalg.backends import default_backend
 from .materials import Isotropic, Material
 from .mesh import Grid, Mesh
 
 _AXES = {"x": 0, "y": 1, "z": 2}
+_MG_KEYS = ("precision", "coarse_size", "degree")
 
 
 class Elasticity:
@@ -57,6 +59,9 @@ class Elasticity:
         self.thickness = thickness
         self.plane = plane
         self.backend = backend
+        #: options for iterative backends (``rtol``, ``max_iter``; multigrid also ``precision``,
+        #: ``coarse_size``, ``degree``), see :class:`torchfem.linalg.multigrid.GridMultigrid`
+        self.solver_options: dict = {}
         self.fixed = torch.zeros(mesh.n_dofs, dtype=torch.bool, device=mesh.device)
         self._forces: dict[int, torch.Tensor] = {}
 
@@ -88,7 +93,8 @@ class Elasticity:
         sel = self._nodes(nodes, where, box)
         for a in self._dof_axes(dofs):
             self.fixed[sel * self.dim + a] = True
-        self.__dict__.pop("assembler", None)
+        for key in ("assembler", "_near_nullspace", "_constraints_checked"):
+            self.__dict__.pop(key, None)
         return self
 
     def add_force(self, nodes=None, *, force, where=None, box=None, case: int = 0) -> Elasticity:
@@ -141,7 +147,7 @@ class Elasticity:
     # ------------------------------------------------------------------ stiffness
     @cached_property
     def assembler(self) -> Assembler:
-        self.check_constraints()
+        self.check_constraints_once()
         return Assembler(self.mesh.cell_dofs, ~self.fixed)
 
     def voigt(self, C: torch.Tensor | None = None) -> torch.Tensor:
@@ -209,27 +215,102 @@ class Elasticity:
         Returns
         -------
         Solution with ``u`` of shape (n_cases, n_nodes, dim).
+
+        Notes
+        -----
+        On a :class:`~torchfem.Grid` with one material and no ``C``/``nodes``, the ``multigrid``
+        backend (chosen by ``"auto"`` for large 3D grids) runs matrix-free: no sparse matrix is
+        assembled, and the gradient with respect to ``scale`` is −λ_eᵀ K0 u_e per cell.
         """
         F = self.forces if forces is None else torch.as_tensor(forces, dtype=self.mesh.dtype)
         F = F.reshape(-1, self.mesh.n_dofs)
+        name = backend or self.backend
+        if self._shared_matrix(C, nodes):
+            if name == "auto":
+                self.check_constraints_once()
+                name = default_backend(
+                    int((~self.fixed).sum()),
+                    dim=self.dim,
+                    device=self.mesh.device,
+                    structured=True,
+                )
+            if name == "multigrid":
+                return self._solve_matrix_free(scale, F)
         asm = self.assembler
         Ke = self.element_stiffness(scale, C=C, nodes=nodes)
         values = asm.values(Ke)
         b = asm.reduce(F).T.contiguous()  # (n_free, n_cases)
-        x = solve(asm.pattern, values, b, backend or self.backend, **self._solver_context())
+        x = solve(asm.pattern, values, b, name, **self._solver_context(scale, C, nodes, Ke))
         u = asm.expand(x.T.contiguous())
+        return self._solution(u, F, scale, C, nodes)
+
+    def _solution(self, u, F, scale, C, nodes) -> Solution:
         n = self.mesh.n_nodes
         return Solution(
             u.reshape(-1, n, self.dim), F.reshape(-1, n, self.dim), self, scale, C, nodes
         )
 
-    def _solver_context(self) -> dict:
-        return {
-            "dim": self.dim,
-            "near_nullspace": self.assembler.reduce(
-                quantities.rigid_body_modes(self.mesh.nodes).T
-            ).T,
-        }
+    def _solve_matrix_free(self, scale, F) -> Solution:
+        """Grid fast path: multigrid-preconditioned CG on the shared element matrix."""
+        self.check_constraints_once()
+        n_cells = self.mesh.n_cells
+        s = (
+            torch.ones(n_cells, dtype=self.mesh.dtype, device=self.mesh.device)
+            if scale is None
+            else self._check_scale(scale)
+        )
+        free = (~self.fixed).to(F.dtype)
+        b = (F * free).T.contiguous()  # (n_dofs, n_cases), zero on fixed dofs
+        Ke0 = self._reference_stiffness[0]
+        x = _GridSolve.apply(s, b, self, Ke0, dict(self.solver_options))
+        return self._solution(x.T, F, scale, None, None)
+
+    def grid_multigrid(self, scale=None, cell_matrices=None, **options):
+        """The :class:`~torchfem.linalg.multigrid.GridMultigrid` hierarchy of this Grid model
+        for a per-cell ``scale`` (shared element matrix) or per-cell ``cell_matrices``."""
+        from .linalg.multigrid import GridMultigrid
+
+        if not isinstance(self.mesh, Grid):
+            raise TorchFEMError("multigrid needs a structured Grid mesh")
+        opts = {k: v for k, v in {**self.solver_options, **options}.items() if k in _MG_KEYS}
+        if cell_matrices is not None:
+            return GridMultigrid(
+                self.mesh.element, self.mesh.shape, self.fixed, cell_matrices=cell_matrices, **opts
+            )
+        s = (
+            torch.ones(self.mesh.n_cells, dtype=self.mesh.dtype, device=self.mesh.device)
+            if scale is None
+            else scale
+        )
+        return GridMultigrid(
+            self.mesh.element,
+            self.mesh.shape,
+            self.fixed,
+            Ke=self._reference_stiffness[0],
+            scale=s.detach(),
+            **opts,
+        )
+
+    def check_constraints_once(self) -> None:
+        """:meth:`check_constraints`, cached until the supports change."""
+        if not self.__dict__.get("_constraints_checked"):
+            self.check_constraints()
+            self.__dict__["_constraints_checked"] = True
+
+    def _solver_context(self, scale=None, C=None, nodes=None, Ke=None) -> dict:
+        opts = {k: v for k, v in self.solver_options.items() if k in ("rtol", "max_iter")}
+        ctx = {"dim": self.dim, "near_nullspace": self._near_nullspace, **opts}
+        if isinstance(self.mesh, Grid):
+            if self._shared_matrix(C, nodes):
+                ctx["multigrid"] = lambda: self.grid_multigrid(scale)
+            else:
+                ctx["multigrid"] = lambda: self.grid_multigrid(cell_matrices=Ke.detach())
+            ctx["free_dofs"] = self.assembler.free_dofs
+        return ctx
+
+    @cached_property
+    def _near_nullspace(self) -> torch.Tensor:
+        return self.assembler.reduce(quantities.rigid_body_modes(self.mesh.nodes).T).T
 
     # ------------------------------------------------------------------ checks
     def check_constraints(self) -> None:
@@ -258,6 +339,46 @@ class Elasticity:
                 f"structure is under-constrained{part}: {left} rigid-body mode(s) left free "
                 f"({', '.join(pure) if pure else 'a combination of rigid motions'}); fix more dofs"
             )
+
+
+class _GridSolve(torch.autograd.Function):
+    """Matrix-free solve on a Grid: x = K(s)⁻¹ b with K(s) = Σ_e s_e K0 (fixed dofs masked).
+
+    Forward builds the multigrid hierarchy for ``s`` and keeps it; backward solves the adjoint
+    K λ = ∂L/∂x with it (skipped when ∂L/∂x equals b, i.e. for compliance) and returns
+    ∂L/∂s_e = −λ_eᵀ K0 x_e (summed over load cases) and ∂L/∂b = λ.
+    """
+
+    @staticmethod
+    def forward(ctx, scale, b, model, Ke0, options):
+        mg = model.grid_multigrid(scale, **options)
+        solve_opts = {k: options[k] for k in ("rtol", "max_iter") if k in options}
+        x = mg.solve(b, **solve_opts)
+        ctx.mg, ctx.Ke0, ctx.solve_opts = mg, Ke0, solve_opts
+        ctx.free = ~model.fixed
+        ctx.save_for_backward(x, b)
+        return x
+
+    @staticmethod
+    def backward(ctx, grad_x):
+        from .linalg.multigrid import gather
+
+        x, b = ctx.saved_tensors
+        mg = ctx.mg
+        g = grad_x * ctx.free[:, None].to(grad_x.dtype)
+        lam = x if torch.equal(g, b) else mg.solve(g.contiguous(), **ctx.solve_opts)
+        grad_s = grad_b = None
+        if ctx.needs_input_grad[0]:
+            shape, offsets = mg.shape, mg.offsets
+            node = (*mg.fine.node_shape, mg.dim, x.shape[1])
+            xe = gather(x.reshape(node), shape, offsets)  # (m, kd, k)
+            le = gather(lam.reshape(node), shape, offsets)
+            m, kd, k = xe.shape
+            Kx = xe.transpose(1, 2).reshape(m * k, kd) @ ctx.Ke0
+            grad_s = -(Kx.reshape(m, k, kd) * le.transpose(1, 2)).sum((1, 2))
+        if ctx.needs_input_grad[1]:
+            grad_b = lam
+        return grad_s, grad_b, None, None, None
 
 
 @dataclass(frozen=True)

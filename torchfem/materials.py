@@ -17,7 +17,9 @@ Scalar = float | torch.Tensor
 
 
 def _t(x: Scalar) -> torch.Tensor:
-    x = torch.as_tensor(x, dtype=torch.get_default_dtype() if not torch.is_tensor(x) else None)
+    # Python numbers become float64 whatever the default dtype: FE accuracy needs it, and the
+    # caller casts to the mesh's dtype afterwards.
+    x = torch.as_tensor(x, dtype=None if torch.is_tensor(x) else torch.float64)
     if not torch.is_floating_point(x):
         x = x.double()
     return x.reshape(-1)

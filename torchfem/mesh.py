@@ -183,7 +183,9 @@ class Mesh:
             _, inverse, counts = torch.unique(key, dim=0, return_inverse=True, return_counts=True)
             out.append(faces[counts[inverse] == 1])
         if len(out) > 1:
-            raise TorchFEMError("mixed face types: use boundary_faces_by_size")
+            raise TorchFEMError(
+                "mixed face types (wedges): use torchfem.mesh_tools.boundary_faces_by_size(mesh)"
+            )
         return out[0]
 
     def select_faces(self, where: Selector | None = None, *, box=None, tol: float | None = None):

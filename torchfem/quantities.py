@@ -137,3 +137,100 @@ def mass_properties(mesh, density=1.0, nodes: torch.Tensor | None = None) -> dic
     else:
         inertia = torch.einsum("cq,cq->", w, (r * r).sum(-1)).reshape(1, 1)
     return {"volume": volume, "mass": mass, "center": center, "inertia": inertia}
+
+
+def surface_mass_properties(vertices, faces, density=1.0, *, check: bool = True) -> dict:
+    """Volume, mass, centre of mass and inertia tensor of the solid bounded by a closed triangle
+    surface, by the divergence theorem (exact for the polyhedron; no volume mesh needed).
+
+    Each triangle (a, b, c) and a reference point o span a tetrahedron of signed volume
+    ``(a - o)·((b - o) × (c - o)) / 6``; summing the tetrahedra's closed-form moments (volume,
+    first and second moments) gives the polyhedron's. The reference point is the vertex mean,
+    which keeps round-off small for shapes far from the origin.
+
+    Parameters
+    ----------
+    vertices : (n_vertices, 3) positions; a torch tensor keeps its gradient.
+    faces : (n_faces, 3) vertex ids, counter-clockwise seen from outside (outward normals).
+    density : mass per volume, a float or a 0-dim tensor.
+    check : verify that the surface is closed and consistently oriented (every directed edge
+        used once and its reverse once) and encloses a positive volume.
+
+    Returns
+    -------
+    dict with ``volume`` (scalar), ``mass`` (scalar), ``center`` (3,), ``inertia`` (3, 3) about
+    the centre of mass, and ``area`` (scalar) — the keys of :func:`mass_properties`, plus area.
+
+    Example
+    -------
+    >>> import torch
+    >>> x = torch.tensor([[0., 0, 0], [1, 0, 0], [0, 1, 0], [0, 0, 1]])
+    >>> f = torch.tensor([[0, 2, 1], [0, 1, 3], [1, 2, 3], [0, 3, 2]])
+    >>> round(float(surface_mass_properties(x, f)["volume"]), 6)
+    0.166667
+    """
+    v = torch.as_tensor(vertices)
+    if not torch.is_floating_point(v):
+        v = v.double()
+    f = torch.as_tensor(faces, device=v.device)
+    if v.dim() != 2 or v.shape[1] != 3:
+        raise TorchFEMError(f"vertices must be (n_vertices, 3), got {tuple(v.shape)}")
+    if f.dim() != 2 or f.shape[1] != 3 or len(f) == 0 or torch.is_floating_point(f):
+        raise TorchFEMError(f"faces must be a non-empty (n_faces, 3) int array, got {f.shape}")
+    f = f.long()
+    if int(f.min()) < 0 or int(f.max()) >= len(v):
+        raise TorchFEMError(f"face vertex index out of range [0, {len(v) - 1}]")
+    if not torch.isfinite(v).all():
+        raise TorchFEMError("vertices contain NaN or inf")
+    if check:
+        _check_closed_oriented(f, len(v))
+    x = v - v.detach().mean(0)
+    a, b, c = x[f].unbind(1)  # (n_faces, 3) each
+    cross = torch.linalg.cross(b, c, dim=1)
+    vol6 = (a * cross).sum(1)  # six times the signed tetrahedron volumes
+    volume = vol6.sum() / 6
+    if check and float(volume.detach()) <= 0:
+        raise TorchFEMError(
+            f"the surface encloses a non-positive volume ({float(volume.detach()):.3g}): its "
+            "faces point inward; flip them with faces[:, [0, 2, 1]]"
+        )
+    s = a + b + c
+    first = (vol6[:, None] * s).sum(0) / 24  # Σ V_t (a + b + c) / 4
+    # ∫ x xᵀ over the tetrahedron (o, a, b, c) = V_t / 20 (a aᵀ + b bᵀ + c cᵀ + s sᵀ)
+    outer = sum(p[:, :, None] * p[:, None, :] for p in (a, b, c, s))
+    second = torch.einsum("t,tij->ij", vol6 / 120, outer)
+    rho = torch.as_tensor(density, dtype=v.dtype, device=v.device)
+    centre_rel = first / volume
+    sigma = second - volume * centre_rel[:, None] * centre_rel[None, :]  # about the centre
+    eye = torch.eye(3, dtype=v.dtype, device=v.device)
+    inertia = rho * (torch.trace(sigma) * eye - sigma)
+    area = 0.5 * torch.linalg.cross(b - a, c - a, dim=1).norm(dim=1).sum()
+    return {
+        "volume": volume,
+        "mass": rho * volume,
+        "center": centre_rel + v.detach().mean(0),
+        "inertia": inertia,
+        "area": area,
+    }
+
+
+def _check_closed_oriented(faces: torch.Tensor, n_vertices: int) -> None:
+    """Raise unless every directed edge occurs once and its reverse once (closed, manifold,
+    consistently oriented)."""
+    a = faces.reshape(-1)
+    b = faces[:, [1, 2, 0]].reshape(-1)
+    key = a * n_vertices + b
+    unique, counts = torch.unique(key, return_counts=True)
+    if (counts > 1).any():
+        k = int(unique[counts > 1][0])
+        raise TorchFEMError(
+            f"edge ({k // n_vertices}, {k % n_vertices}) is used twice in the same direction: "
+            "faces are inconsistently oriented or the surface is non-manifold"
+        )
+    missing = ~torch.isin(b * n_vertices + a, key)
+    if missing.any():
+        i = int(torch.nonzero(missing)[0])
+        raise TorchFEMError(
+            f"the surface is not closed: edge ({int(a[i])}, {int(b[i])}) borders one face only "
+            f"({int(missing.sum())} open edges)"
+        )

@@ -6,6 +6,9 @@
 from .base import Element
 from .hexa import Hexa8
 from .quad import Line2, Quad4
+from .surface import Line3, Quad8, Tri3, Tri6
+from .tetra import Tetra4, Tetra10
+from .wedge import Wedge6, Wedge15
 
 _REGISTRY: dict[str, type[Element]] = {}
 
@@ -16,7 +19,7 @@ def register(cls: type[Element]) -> type[Element]:
     return cls
 
 
-for _cls in (Line2, Quad4, Hexa8):
+for _cls in (Line2, Line3, Quad4, Quad8, Tri3, Tri6, Hexa8, Tetra4, Tetra10, Wedge6, Wedge15):
     register(_cls)
 
 
@@ -45,4 +48,20 @@ def cell_type_for(dim: int, nodes_per_cell: int) -> str:
     )
 
 
-__all__ = ["Element", "Hexa8", "Line2", "Quad4", "cell_type_for", "element_for", "register"]
+__all__ = [
+    "Element",
+    "Hexa8",
+    "Line2",
+    "Line3",
+    "Quad4",
+    "Quad8",
+    "Tetra10",
+    "Tetra4",
+    "Tri3",
+    "Tri6",
+    "Wedge15",
+    "Wedge6",
+    "cell_type_for",
+    "element_for",
+    "register",
+]

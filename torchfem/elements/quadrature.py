@@ -27,14 +27,29 @@ def gauss_box(n: int, dim: int) -> tuple[np.ndarray, np.ndarray]:
 
 @cache
 def triangle(degree: int) -> tuple[np.ndarray, np.ndarray]:
-    """Rule on the unit triangle {x, y >= 0, x + y <= 1} exact to ``degree`` (1, 2, 4 or collapsed
-    Gauss for higher degrees). Weights sum to 1/2."""
+    """Rule on the unit triangle {x, y >= 0, x + y <= 1} exact to ``degree``: 1 point (degree 1),
+    3 points (2), Dunavant's 6 points (3 and 4), else the collapsed Gauss rule with
+    ``(degree // 2 + 1)²`` points. Weights sum to 1/2."""
     if degree <= 1:
         return np.array([[1 / 3, 1 / 3]]), np.array([0.5])
     if degree == 2:
         p = np.array([[1 / 6, 1 / 6], [2 / 3, 1 / 6], [1 / 6, 2 / 3]])
         return p, np.full(3, 1 / 6)
+    if degree <= 4:
+        return _dunavant4()
     return _collapsed_simplex(degree, 2)
+
+
+def _dunavant4() -> tuple[np.ndarray, np.ndarray]:
+    """Dunavant (1985, IJNME 21) degree-4 rule: two orbits of three points, positive weights."""
+    a, wa = 0.44594849091596488632, 0.22338158967801146570  # orbit (1 - 2a, a, a)
+    b, wb = 0.09157621350977074346, 0.10995174365532186764
+    pts, wts = [], []
+    for c, w in ((a, wa), (b, wb)):
+        bary = [(1 - 2 * c, c, c), (c, 1 - 2 * c, c), (c, c, 1 - 2 * c)]
+        pts += [(l1, l2) for _, l1, l2 in bary]
+        wts += [w / 2] * 3
+    return np.array(pts), np.array(wts)
 
 
 @cache
@@ -75,7 +90,8 @@ def _collapsed_simplex(degree: int, dim: int) -> tuple[np.ndarray, np.ndarray]:
 
 @cache
 def wedge(degree: int) -> tuple[np.ndarray, np.ndarray]:
-    """Triangle rule times Gauss line rule on the reference wedge (triangle x [-1, 1])."""
+    """Triangle rule times Gauss line rule on the reference wedge (unit triangle × [-1, 1]),
+    exact for polynomials of degree ≤ ``degree`` in (x, y) times degree ≤ ``degree`` in z."""
     tp, tw = triangle(degree)
     lp, lw = gauss_line(degree // 2 + 1)
     pts = np.array([[a, b, z] for z in lp[:, 0] for a, b in tp])

@@ -65,16 +65,39 @@ class Solver:
         return x
 
 
-def choose_backend(pattern: SparsePattern, values: torch.Tensor, **context) -> str:
-    """The default backend, chosen by device and size (see docs/performance.md for the timings
-    behind these thresholds)."""
-    if values.device.type != "cpu":
-        return "multigrid" if "multigrid" in context and "multigrid" in _BACKENDS else "pcg"
-    if context.get("multigrid") is not None and "multigrid" in _BACKENDS and pattern.n > 60_000:
+# Thresholds measured by benchmarks/bench_core.py on the 2-core reference machine; the tables
+# and the reasoning are in docs/performance.md.
+MULTIGRID_MIN_DOFS_3D = 20_000  # structured 3D grids: matrix-free multigrid beats PARDISO above
+AMG_MIN_DOFS_3D = 300_000  # unstructured 3D: AMG-CG beats PARDISO's fill-in above
+
+
+def default_backend(n: int, *, dim: int, device, structured: bool = False) -> str:
+    """The backend ``"auto"`` picks for ``n`` unknowns.
+
+    Parameters
+    ----------
+    n : number of unknowns (free dofs).
+    dim : spatial dimension (2 or 3).
+    device : where the matrix lives; off the CPU only the torch backends run.
+    structured : whether a geometric multigrid hierarchy is available (a :class:`Grid`).
+    """
+    if torch.device(device).type != "cpu":
+        return "multigrid" if structured else "pcg"
+    if structured and dim == 3 and n >= MULTIGRID_MIN_DOFS_3D:
         return "multigrid"
-    if pattern.n > 300_000 and context.get("dim", 2) == 3 and "amg" in available_backends():
+    if dim == 3 and n >= AMG_MIN_DOFS_3D and "amg" in available_backends():
         return "amg"
     return "pardiso" if "pardiso" in available_backends() else "splu"
+
+
+def choose_backend(pattern: SparsePattern, values: torch.Tensor, **context) -> str:
+    """The default backend for an assembled matrix: :func:`default_backend` with the pattern's
+    size, the values' device, ``context["dim"]`` and whether ``context`` carries a multigrid
+    hierarchy (see docs/performance.md for the timings behind the thresholds)."""
+    structured = context.get("multigrid") is not None and "multigrid" in _BACKENDS
+    return default_backend(
+        pattern.n, dim=context.get("dim", 2), device=values.device, structured=structured
+    )
 
 
 def factorize(pattern: SparsePattern, values: torch.Tensor, backend: str = "auto", **context):
@@ -106,9 +129,10 @@ def _from_numpy(x: np.ndarray, like: torch.Tensor) -> torch.Tensor:
 def _pardiso(pattern, values, **context):
     """Intel MKL PARDISO (pypardiso), symmetric positive definite mode on the upper triangle."""
     import scipy.sparse as sp
+
+    _locate_mkl()  # before the import: pypardiso creates a solver when it is imported
     from pypardiso import PyPardisoSolver
 
-    _locate_mkl()
     A = sp.triu(pattern.scipy(values), format="csr")
     A.sort_indices()
     ps = PyPardisoSolver(mtype=2)
@@ -191,17 +215,18 @@ def pcg(matvec, b, precond, *, rtol=1e-10, max_iter=None, x0=None, name="pcg", i
     while it < max_iter and (rel > rtol).any():
         AP = matvec(P)
         pAp = (P * AP).sum(0)
-        if (pAp <= 0).any():
+        live = rel > rtol  # converged columns (e.g. a zero right-hand side) stay frozen
+        if (live & (pAp <= 0)).any():
             raise UnderConstrainedError(
                 f"{name}: matrix is not positive definite (pᵀAp ≤ 0 at iteration {it}); "
                 "the structure may be under-constrained"
             )
-        alpha = rz / pAp
+        alpha = torch.where(live, rz / torch.where(live, pAp, 1.0), 0.0)
         X = X + alpha * P
         R = R - alpha * AP
         Z = precond(R)
         rz_new = (R * Z).sum(0)
-        P = Z + (rz_new / rz) * P
+        P = Z + torch.where(live, rz_new / torch.where(live, rz, 1.0), 0.0) * P
         rz = rz_new
         it += 1
         rel = torch.linalg.vector_norm(R, dim=0) / bnorm

@@ -1,0 +1,216 @@
+"""Core benchmark: pattern setup, assembly, forward solve and backward of one SIMP-style step.
+
+Each case runs in its own subprocess so its peak memory is its own. The step: per-cell stiffness
+scale s = E_min + ρ³ (1 − E_min) from a uniform density ρ = 0.3 requiring grad, displacements,
+compliance, dc/dρ. 2D: an MBB-like cantilever (left edge clamped, a unit load at the bottom of the
+free end); 3D: top3d's cantilever (face x = 0 clamped, unit loads on the free end's bottom edge).
+
+Columns: ``pattern`` (sparsity pattern on free dofs; none for the matrix-free path), ``assembly``
+(element matrices scattered into CSR values; for ``multigrid`` the hierarchy's Galerkin setup),
+``forward`` (factorization or preconditioned CG), ``backward`` (adjoint and gradient), peak memory
+above the interpreter's, and dofs per second of the whole step.
+
+    python benchmarks/bench_core.py             # default sizes, a few minutes on 2 cores
+    python benchmarks/bench_core.py --full      # the issue's full sweep (up to 1000x500, 80x40x40)
+    python benchmarks/bench_core.py --compare   # also compare the CPU backends at a few sizes
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parent.parent
+DEFAULT_2D = ["100x50", "200x100", "400x200"]
+DEFAULT_3D = ["20x10x10", "40x20x20"]
+FULL_2D = ["100x50", "200x100", "400x200", "1000x500"]
+FULL_3D = ["20x10x10", "40x20x20", "60x30x30", "80x40x40"]
+COMPARE = ["200x100", "20x10x10", "40x20x20"]
+COMPARE_FULL = ["200x100", "1000x500", "20x10x10", "40x20x20", "60x30x30"]
+BACKENDS = ["pardiso", "splu", "cholespy", "amg", "multigrid-csr", "multigrid"]
+SPLU_MAX_DOFS = 60_000  # SuperLU's 3D fill-in makes larger cases take minutes
+
+
+def run_case(shape, backend, threads):
+    """One case in this process; returns a dict of timings (seconds) and memory (MiB)."""
+    import resource
+    import time
+
+    import torch
+
+    torch.set_default_dtype(torch.float64)
+    torch.set_num_threads(threads)
+    sys.path.insert(0, str(ROOT))
+    from torchfem import Elasticity, Grid, Isotropic
+    from torchfem.linalg import solve
+
+    base = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+    grid = Grid(shape)
+    d = grid.dim
+    model = Elasticity(grid, Isotropic(1.0, 0.3))
+    model.fix(where=lambda x: x[:, 0] < 1e-9)
+    n = shape
+    if d == 2:
+        model.add_force(box=([n[0], 0], [n[0], 0]), force=[0.0, -1.0])
+    else:
+        model.add_force(box=([n[0], 0, 0], [n[0], 0, n[2]]), force=[0.0, -1.0, 0.0])
+    model.check_constraints_once()
+    out = {"grid": "x".join(map(str, shape)), "backend": backend, "dofs": grid.n_dofs}
+    for _ in range(2):  # the second, warm step is reported (a SIMP loop repeats it)
+        out.update(_step(model, grid, backend, solve, time, torch))
+        if out.get("pattern_first") is None:
+            out["pattern_first"] = out["pattern"]
+    out["pattern"] = out.pop("pattern_first")  # one-time cost, from the first step
+    c = out.pop("c")
+    out["compliance"] = float(c.detach())
+    out["memory_mib"] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024 - base
+    return out
+
+
+def _step(model, grid, backend, solve, time, torch):
+    """One SIMP-style step: scale from densities, solve, compliance, gradient."""
+    out = {}
+    rho = torch.full((grid.n_cells,), 0.3, requires_grad=True)
+    t0 = time.perf_counter()
+    s = 1e-9 + rho**3 * (1 - 1e-9)
+    if backend == "multigrid":  # matrix-free Grid path
+        out["pattern"] = 0.0
+        t = time.perf_counter()
+        mg = model.grid_multigrid(s)
+        out["assembly"] = time.perf_counter() - t  # the hierarchy (Galerkin) setup
+        out["levels"] = len(mg.levels)
+        del mg
+        t = time.perf_counter()
+        c = model.solve(s, backend="multigrid").compliance()
+        out["forward"] = time.perf_counter() - t - out["assembly"]
+    else:
+        t = time.perf_counter()
+        asm = model.assembler
+        out["pattern"] = time.perf_counter() - t
+        t = time.perf_counter()
+        values = asm.values(model.element_stiffness(s))
+        out["assembly"] = time.perf_counter() - t
+        b = asm.reduce(model.forces).T.contiguous()
+        t = time.perf_counter()
+        if backend == "cholespy":
+            c = _cholespy(asm.pattern, values, b)
+        else:
+            name = "multigrid" if backend == "multigrid-csr" else backend
+            x = solve(asm.pattern, values, b, name, **model._solver_context(s, None, None, None))
+            c = (b * x).sum()
+        out["forward"] = time.perf_counter() - t
+    t = time.perf_counter()
+    out["backward"] = None
+    if c.requires_grad:
+        c.backward()
+        out["backward"] = time.perf_counter() - t
+    total = time.perf_counter() - t0
+    if backend == "multigrid":  # the hierarchy was built twice: once alone, to time it
+        total -= out["assembly"]
+    out.update(total=total, c=c, dofs_per_s=grid.n_dofs / total)
+    return out
+
+
+def _cholespy(pattern, values, b):
+    """Factor + solve with cholespy (no autograd: forward only)."""
+    import torch
+    from cholespy import CholeskySolverD, MatrixType
+
+    solver = CholeskySolverD(pattern.n, pattern.crow, pattern.col, values.detach(), MatrixType.CSR)
+    x = torch.zeros_like(b)
+    solver.solve(b.detach().contiguous(), x)
+    return (b * x).sum()
+
+
+def subprocess_case(shape, backend, threads, timeout):
+    cmd = [sys.executable, __file__, "--case", shape, backend, "--threads", str(threads)]
+    try:
+        res = subprocess.run(cmd, capture_output=True, text=True, timeout=timeout)
+    except subprocess.TimeoutExpired:
+        return {"grid": shape, "backend": backend, "error": f"over {timeout} s"}
+    if res.returncode != 0:
+        last = (res.stderr.strip().splitlines() or ["failed"])[-1]
+        return {"grid": shape, "backend": backend, "error": last[:60]}
+    return json.loads(res.stdout.strip().splitlines()[-1])
+
+
+def fmt(row) -> str:
+    if "error" in row:
+        return f"| {row['grid']} | {row['backend']} | — | — | — | — | — | — | — | {row['error']} |"
+
+    def t(k):
+        v = row.get(k)
+        return "—" if v is None else f"{v:.2f}"
+
+    return (
+        f"| {row['grid']} | {row['backend']} | {row['dofs']:,} | {t('pattern')} | "
+        f"{t('assembly')} | {t('forward')} | {t('backward')} | {t('total')} | "
+        f"{row['memory_mib']:.0f} | {row['dofs_per_s']:,.0f} |"
+    )
+
+
+HEADER = (
+    "| grid | backend | dofs | pattern s | assembly s | forward s | backward s | total s "
+    "| memory MiB | dofs/s |\n|---|---|---|---|---|---|---|---|---|---|"
+)
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description="torchfem core benchmark")
+    ap.add_argument("--full", action="store_true", help="the full size sweep")
+    ap.add_argument("--compare", action="store_true", help="compare the CPU backends")
+    ap.add_argument("--threads", type=int, default=2)
+    ap.add_argument("--timeout", type=float, default=900.0, help="seconds per case")
+    ap.add_argument("--json", metavar="FILE", help="also write all rows as JSON")
+    ap.add_argument("--case", nargs=2, metavar=("GRID", "BACKEND"), help=argparse.SUPPRESS)
+    args = ap.parse_args(argv)
+    if args.case:
+        shape = tuple(int(v) for v in args.case[0].split("x"))
+        print(json.dumps(run_case(shape, args.case[1], args.threads)))
+        return 0
+    rows = []
+    print("## Size sweep (backend 'auto')\n", flush=True)
+    print(HEADER, flush=True)
+    for shape in (FULL_2D + FULL_3D) if args.full else (DEFAULT_2D + DEFAULT_3D):
+        backend = _auto(shape)
+        rows.append(subprocess_case(shape, backend, args.threads, args.timeout))
+        print(fmt(rows[-1]), flush=True)
+    if args.compare:
+        print("\n## CPU backends\n", flush=True)
+        print(HEADER, flush=True)
+        for shape in COMPARE_FULL if args.full else COMPARE:
+            dofs = _dofs(shape)
+            for backend in BACKENDS:
+                if backend == "splu" and dofs > SPLU_MAX_DOFS:
+                    continue
+                rows.append(subprocess_case(shape, backend, args.threads, args.timeout))
+                print(fmt(rows[-1]), flush=True)
+    if args.json:
+        Path(args.json).write_text(json.dumps(rows, indent=1))
+    return 0
+
+
+def _dofs(shape: str) -> int:
+    n = [int(v) + 1 for v in shape.split("x")]
+    out = len(n)
+    for v in n:
+        out *= v
+    return out
+
+
+def _auto(shape: str) -> str:
+    """What ``backend="auto"`` picks for this grid (the benchmark names it explicitly)."""
+    sys.path.insert(0, str(ROOT))
+    from torchfem.linalg.backends import default_backend
+
+    d = len(shape.split("x"))
+    return default_backend(_dofs(shape), dim=d, device="cpu", structured=True)
+
+
+if __name__ == "__main__":
+    os.environ.setdefault("OMP_NUM_THREADS", "2")
+    sys.exit(main())

@@ -1,0 +1,171 @@
+"""Mesh files: round trips through every supported format keeping node numbers, clear errors,
+and a VTK file from another code (pyvista's hexbeam.vtk) read and solved."""
+
+import os
+
+import meshio
+import numpy as np
+import pytest
+import torch
+
+from torchfem import Elasticity, Grid, Isotropic, Mesh, TorchFEMError
+from torchfem.io import read_mesh, read_mesh_compact, write_mesh
+from torchfem.mesh_tools import hex_to_tetra, hex_to_wedge
+
+
+def shuffled(mesh, seed=0):
+    """The mesh with its nodes renumbered at random and moved off the grid, so that a reader or
+    writer that renumbered or rounded nodes would be caught."""
+    g = torch.Generator().manual_seed(seed)
+    perm = torch.randperm(mesh.n_nodes, generator=g)
+    inv = torch.empty_like(perm)
+    inv[perm] = torch.arange(mesh.n_nodes)
+    x = mesh.nodes + 0.01 * torch.sin(torch.arange(mesh.nodes.numel()) * 1.0).reshape(-1, mesh.dim)
+    return Mesh(x[perm], inv[mesh.cells], mesh.cell_type)
+
+
+def meshes():
+    g = Grid((2, 2, 1), cell_size=(0.5, 0.4, 0.3), origin=(1.0, -2.0, 0.5))
+    return {
+        "hexahedron": g,
+        "tetra": hex_to_tetra(g),
+        "tetra10": hex_to_tetra(g, order=2),
+        "wedge": hex_to_wedge(g),
+        "wedge15": hex_to_wedge(g, order=2),
+        "quad": Grid((3, 2), cell_size=0.25),
+    }
+
+
+FORMATS = {
+    "vtu": (".vtu", None),
+    "vtk": (".vtk", None),
+    "gmsh41": (".msh", None),
+    "gmsh22": (".msh", "gmsh22"),
+    "abaqus": (".inp", None),
+    "medit": (".mesh", None),
+}
+MEDIT_TYPES = ("hexahedron", "tetra", "wedge", "quad")
+
+
+@pytest.mark.parametrize("fmt", sorted(FORMATS))
+@pytest.mark.parametrize("kind", ["hexahedron", "tetra", "tetra10", "wedge", "wedge15", "quad"])
+def test_round_trip_keeps_nodes_and_cells(tmp_path, fmt, kind):
+    suffix, file_format = FORMATS[fmt]
+    mesh = shuffled(meshes()[kind])
+    path = tmp_path / f"m{suffix}"
+    if fmt == "medit" and kind not in MEDIT_TYPES:
+        with pytest.raises(TorchFEMError, match="cannot store"):
+            write_mesh(path, mesh, file_format=file_format)
+        return
+    write_mesh(path, mesh, file_format=file_format)
+    back = read_mesh(path)
+    assert back.cell_type == mesh.cell_type
+    assert torch.equal(back.cells, mesh.cells)
+    np.testing.assert_allclose(back.nodes.numpy(), mesh.nodes.numpy(), rtol=1e-14, atol=1e-15)
+    assert not list(tmp_path.glob("tmp*")), "the temporary file was left behind"
+
+
+def test_gmsh_versions(tmp_path):
+    """``.msh`` is gmsh 4.1 by default (meshio alone might write ANSYS); 2.2 on request."""
+    mesh = meshes()["tetra10"]
+    for file_format, version in ((None, "4.1"), ("gmsh22", "2.2")):
+        path = tmp_path / f"m{version}.msh"
+        write_mesh(path, mesh, file_format=file_format)
+        with open(path, "rb") as f:
+            head = f.read(30).decode("ascii", "replace")
+        assert head.startswith(f"$MeshFormat\n{version}"), head
+        assert meshio.read(path).cells[0].type == "tetra10"
+
+
+def test_fields_round_trip(tmp_path):
+    mesh = meshes()["tetra"]
+    u = torch.randn(mesh.n_nodes, 3)
+    s = torch.randn(mesh.n_cells)
+    write_mesh(tmp_path / "f.vtu", mesh, point_data={"u": u}, cell_data={"s": s})
+    m = meshio.read(tmp_path / "f.vtu")
+    np.testing.assert_array_equal(m.point_data["u"], u.numpy())
+    np.testing.assert_array_equal(m.cell_data["s"][0], s.numpy())
+
+
+def test_gmsh_file_with_boundary_cells(tmp_path):
+    """Boundary triangles and edges beside the volume cells (as gmsh writes) are ignored."""
+    mesh = meshes()["tetra"]
+    tris = mesh.boundary_faces.numpy()
+    path = tmp_path / "b.msh"
+    meshio.write(
+        path,
+        meshio.Mesh(mesh.nodes.numpy(), [("triangle", tris), ("tetra", mesh.cells.numpy())]),
+        file_format="gmsh22",
+    )
+    back = read_mesh(path)
+    assert back.cell_type == "tetra" and torch.equal(back.cells, mesh.cells)
+
+
+def test_errors(tmp_path):
+    with pytest.raises(FileNotFoundError, match="no such mesh file"):
+        read_mesh(tmp_path / "missing.vtu")
+    bad = tmp_path / "bad.vtu"
+    bad.write_text("this is not a VTU file")
+    with pytest.raises(TorchFEMError, match="cannot read mesh"):
+        read_mesh(bad)
+    mesh = meshes()["hexahedron"]
+    with pytest.raises(TorchFEMError, match="unknown mesh file suffix"):
+        write_mesh(tmp_path / "m.nosuchformat", mesh)
+    with pytest.raises(FileNotFoundError, match="folder does not exist"):
+        write_mesh(tmp_path / "no" / "m.vtu", mesh)
+    # two solid cell types in one file
+    w = hex_to_wedge(mesh)
+    mixed = meshio.Mesh(
+        mesh.nodes.numpy(), [("hexahedron", mesh.cells.numpy()), ("wedge", w.cells.numpy())]
+    )
+    meshio.write(tmp_path / "mixed.vtu", mixed)
+    with pytest.raises(TorchFEMError, match=r"mixes cell types \['hexahedron', 'wedge'\]"):
+        read_mesh(tmp_path / "mixed.vtu")
+    wedges, _ = read_mesh_compact(tmp_path / "mixed.vtu", cell_type="wedge")
+    assert wedges.n_cells == 8 and torch.equal(wedges.nodes, mesh.nodes)
+    # a surface mesh is not a solid mesh
+    surf = meshio.Mesh(mesh.nodes.numpy(), [("triangle", hex_to_tetra(mesh).boundary_faces)])
+    meshio.write(tmp_path / "surf.vtu", surf)
+    with pytest.raises(TorchFEMError, match="surface mesh"):
+        read_mesh(tmp_path / "surf.vtu")
+    with pytest.raises(TorchFEMError, match="not a solid cell type"):
+        read_mesh(tmp_path / "mixed.vtu", cell_type="line")
+
+
+def test_unused_nodes_explicit(tmp_path):
+    """A node used by no cell is an error for read_mesh; read_mesh_compact drops it and says
+    where each node came from."""
+    mesh = meshes()["tetra"]
+    extra = np.vstack([[[9.0, 9.0, 9.0]], mesh.nodes.numpy()])
+    meshio.write(tmp_path / "u.vtu", meshio.Mesh(extra, [("tetra", mesh.cells.numpy() + 1)]))
+    with pytest.raises(TorchFEMError, match="unused"):
+        read_mesh(tmp_path / "u.vtu")
+    compact, index = read_mesh_compact(tmp_path / "u.vtu")
+    assert torch.equal(compact.cells, mesh.cells)
+    assert torch.equal(index, torch.arange(1, mesh.n_nodes + 1))
+
+
+def test_pyvista_hexbeam_read_and_solved():
+    """pyvista's shipped hexbeam.vtk (a VTK 9 legacy file that meshio alone cannot parse: it
+    holds vtktypeint64 arrays) is the beam [0, 1]² × [0, 5] in 2 × 2 × 10 hexahedra, numbered
+    its own way. Clamped at z = 0 and pulled sideways at z = 5, it deflects exactly as our Grid
+    of the same cells does (same element matrices, different numbering)."""
+    pv = pytest.importorskip("pyvista")
+    path = os.path.join(os.path.dirname(pv.examples.__file__), "hexbeam.vtk")
+    beam = read_mesh(path)
+    assert (beam.cell_type, beam.n_cells, beam.n_nodes) == ("hexahedron", 40, 99)
+    assert float(beam.volumes().sum()) == pytest.approx(5.0, rel=1e-14)
+
+    def tip(mesh):
+        model = Elasticity(mesh, Isotropic(E=1000.0, nu=0.3))
+        model.fix(where=lambda x: x[:, 2] < 1e-9)
+        model.add_traction(mesh.select_faces(lambda x: x[:, 2] > 5 - 1e-9), [1.0, 0.0, 0.0])
+        sol = model.solve()
+        end = mesh.select_nodes(lambda x: x[:, 2] > 5 - 1e-9)
+        return float(sol.u[0, end, 0].mean()), float(sol.compliance())
+
+    ours = tip(Grid((2, 2, 10), cell_size=0.5))
+    theirs = tip(beam)
+    assert theirs[0] == pytest.approx(ours[0], rel=1e-10)
+    assert theirs[1] == pytest.approx(ours[1], rel=1e-10)
+    assert theirs[0] > 0

@@ -1,0 +1,87 @@
+"""Linear (T4) and quadratic (T10) tetrahedra in VTK/meshio node order.
+
+The reference cell is the unit tetrahedron with corners (0,0,0), (1,0,0), (0,1,0), (0,0,1); shape
+functions are written in barycentric coordinates L = (1 - ξ - η - ζ, ξ, η, ζ).
+"""
+
+import numpy as np
+
+from .base import Element
+from .quadrature import tetrahedron
+
+# ∂L_k/∂ξ_d of the barycentric coordinates, (4, 3)
+_DL = np.array([[-1.0, -1.0, -1.0], [1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]])
+# T10 mid-edge nodes 4..9 in VTK order
+_EDGES = ((0, 1), (1, 2), (0, 2), (0, 3), (1, 3), (2, 3))
+
+
+def _barycentric(xi: np.ndarray) -> np.ndarray:
+    return np.concatenate([1 - xi.sum(1, keepdims=True), xi], axis=1)
+
+
+class Tetra4(Element):
+    """Linear tetrahedron (constant strain), VTK order: node 3 lies on the side of face (0, 1, 2)
+    from which that face is seen counter-clockwise."""
+
+    cell_type = "tetra"
+    dim = 3
+    ref_nodes = np.array([[0.0, 0, 0], [1, 0, 0], [0, 1, 0], [0, 0, 1]])
+    # outward normals by right-hand rule
+    faces = ((0, 2, 1), (0, 1, 3), (1, 2, 3), (0, 3, 2))
+    stiffness_degree = 0  # constant B
+    mass_degree = 2
+
+    def shape(self, xi):
+        return _barycentric(np.asarray(xi, dtype=float))
+
+    def shape_grad(self, xi):
+        return np.broadcast_to(_DL, (len(xi), 4, 3)).copy()
+
+    def rule(self, degree):
+        return tetrahedron(max(1, degree))
+
+    def face_element(self, face):
+        from .surface import Tri3
+
+        return Tri3()
+
+
+class Tetra10(Element):
+    """Quadratic tetrahedron: the T4 corners, then mid-edge nodes on edges (0,1), (1,2), (0,2),
+    (0,3), (1,3), (2,3) (VTK_QUADRATIC_TETRA, meshio ``tetra10``)."""
+
+    cell_type = "tetra10"
+    dim = 3
+    ref_nodes = np.concatenate(
+        [Tetra4.ref_nodes, [(Tetra4.ref_nodes[i] + Tetra4.ref_nodes[j]) / 2 for i, j in _EDGES]]
+    )
+    faces = (
+        (0, 2, 1, 6, 5, 4),
+        (0, 1, 3, 4, 8, 7),
+        (1, 2, 3, 5, 9, 8),
+        (0, 3, 2, 7, 9, 6),
+    )
+    stiffness_degree = 2  # linear B on affine cells
+    mass_degree = 4
+
+    def shape(self, xi):
+        L = _barycentric(np.asarray(xi, dtype=float))
+        corners = L * (2 * L - 1)
+        edges = np.stack([4 * L[:, i] * L[:, j] for i, j in _EDGES], axis=1)
+        return np.concatenate([corners, edges], axis=1)
+
+    def shape_grad(self, xi):
+        L = _barycentric(np.asarray(xi, dtype=float))
+        corners = (4 * L - 1)[:, :, None] * _DL[None]
+        edges = np.stack(
+            [4 * (L[:, i, None] * _DL[j] + L[:, j, None] * _DL[i]) for i, j in _EDGES], axis=1
+        )
+        return np.concatenate([corners, edges], axis=1)
+
+    def rule(self, degree):
+        return tetrahedron(max(1, degree))
+
+    def face_element(self, face):
+        from .surface import Tri6
+
+        return Tri6()

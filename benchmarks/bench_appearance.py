@@ -1,0 +1,95 @@
+"""Benchmark of structure-and-appearance optimization at paper 001's Table 1 sizes.
+
+Cases (finest grid, exemplar, the paper's time and iteration count on one i7-4770K thread):
+
+* ``62k``:  352 x 176 = 61,952 cells, sponge 200 x 200 (paper Fig. 2: 1'56", 77 iterations)
+* ``202k``: 640 x 320 = 204,800 cells, web 240 x 240 (paper Fig. 1: 8'33", 120 iterations)
+
+Each run uses the paper's settings (N = 15, r = 1.2, λ_occ = 20, three levels) with iteration
+caps that add up to the paper's count, and reports the split of the appearance phase: FEM,
+matching, appearance energy/gradient, optimizer step; C_opt (the SIMP reference) is timed apart.
+
+Usage::
+
+    python benchmarks/bench_appearance.py [--case 62k|202k|small] [--threads 2] [--json]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+
+import torch
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from designs.appearance import AppearanceSettings, builtin_problem, make_exemplar, run  # noqa: E402
+
+CASES = {
+    # name: (nelx, nely, exemplar, exemplar px, feature px, caps, paper time s, paper iterations)
+    "small": (96, 48, "sponge", 100, 16, (20, 10, 5), None, None),
+    "62k": (352, 176, "sponge", 200, 24, (40, 25, 12), 116, 77),
+    "202k": (640, 320, "web", 240, 24, (60, 40, 20), 513, 120),
+}
+
+
+def bench(case: str, device=None) -> dict:
+    nelx, nely, kind, px, feature, caps, paper_s, paper_it = CASES[case]
+    problem = builtin_problem("bridge", nelx=nelx, nely=nely)
+    exemplar = make_exemplar(kind, size=(px, px), seed=0, feature=feature)
+    settings = AppearanceSettings(alpha=1.2, iterations=caps, copt_iterations=(60, 30, 15))
+    t0 = time.perf_counter()
+    res = run(problem, exemplar, settings, device=device)
+    wall = time.perf_counter() - t0
+    t = res.timings
+    appearance_phase = wall - t["c_opt_s"]
+    return {
+        "case": case,
+        "cells": nelx * nely,
+        "exemplar": f"{kind} {px}x{px}",
+        "iterations": sum(res.iterations_per_level),
+        "iterations_per_level": res.iterations_per_level,
+        "appearance_phase_s": appearance_phase,
+        "c_opt_s": t["c_opt_s"],
+        "fem_s": t["fem_s"],
+        "matching_s": t["matching_s"],
+        "appearance_s": t["appearance_s"],
+        "optimizer_s": t["optimizer_s"],
+        "total_s": wall,
+        "compliance_ratio": res.compliance_ratio,
+        "paper_s": paper_s,
+        "paper_iterations": paper_it,
+        "threads": torch.get_num_threads(),
+    }
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--case", choices=sorted(CASES), action="append")
+    ap.add_argument("--threads", type=int, default=2)
+    ap.add_argument("--device", default=None)
+    ap.add_argument("--json", action="store_true")
+    args = ap.parse_args()
+    torch.set_num_threads(args.threads)
+    torch.set_default_dtype(torch.float64)
+    rows = [bench(c, args.device) for c in (args.case or ["62k", "202k"])]
+    if args.json:
+        print(json.dumps(rows, indent=1))
+        return
+    head = "| case | cells | iters | appearance phase s | FEM | matching | energy | optimizer |"
+    print(head + " C_opt s | C/C_opt | paper |")
+    print("|" + "---|" * 11)
+    for r in rows:
+        paper = f"{r['paper_s']} s / {r['paper_iterations']} it" if r["paper_s"] else "-"
+        print(
+            f"| {r['case']} | {r['cells']} | {r['iterations']} | {r['appearance_phase_s']:.1f} | "
+            f"{r['fem_s']:.1f} | {r['matching_s']:.1f} | {r['appearance_s']:.1f} | "
+            f"{r['optimizer_s']:.1f} | {r['c_opt_s']:.1f} | {r['compliance_ratio']:.4f} | {paper} |"
+        )
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,186 @@
+"""Benchmark of the subspace projection optimizer against Musialski et al. 2016, Tables 1, 2, 4.
+
+Runs each problem from several starts with and without subspace projection (SP), with
+Levenberg–Marquardt (LM) and/or quasi-Newton (QN), and prints markdown tables with the paper's
+columns: converged runs, mean time of the converged runs, mean evaluations in the full space
+(#ffe) and in subspaces (#spfe). Times are wall and process CPU seconds (CPU time is the fair
+number on a shared machine). BLAS and torch run single-threaded.
+
+    python benchmarks/bench_frequency.py             # all tables
+    python benchmarks/bench_frequency.py --quick     # fewer starts
+    python benchmarks/bench_frequency.py --json out.json
+"""
+
+from __future__ import annotations
+
+import os
+
+for _v in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
+    os.environ.setdefault(_v, "1")
+
+import argparse  # noqa: E402
+import json  # noqa: E402
+import time  # noqa: E402
+
+import numpy as np  # noqa: E402
+import torch  # noqa: E402
+
+torch.set_default_dtype(torch.float64)
+torch.set_num_threads(1)
+
+from designs.frequency import FrequencyProblem  # noqa: E402
+from designs.frequency import run as run_frequency  # noqa: E402
+from designs.mass import MassProblem, egg, leaning_shape  # noqa: E402
+from designs.mass import run as run_mass  # noqa: E402
+
+
+def _timed(fn):
+    w, c = time.perf_counter(), time.process_time()
+    out = fn()
+    return out, time.perf_counter() - w, time.process_time() - c
+
+
+def _row(model, algo, variant, runs):
+    ok = [r for r in runs if r["converged"]]
+    mean = lambda key: float(np.mean([r[key] for r in ok])) if ok else float("nan")
+    return {
+        "model": model,
+        "algo": algo,
+        "variant": variant,
+        "conv": f"{len(ok)}/{len(runs)}",
+        "wall_s": mean("wall_s"),
+        "cpu_s": mean("cpu_s"),
+        "ffe": mean("ffe"),
+        "spfe": mean("spfe") if variant.startswith("SP") else None,
+    }
+
+
+def frequency_table(model, base: dict, starts: int, algos=("lm", "qn")):
+    rows = []
+    for method in algos:
+        for subspace in (False, True):
+            runs = []
+            for seed in range(starts):
+                p = FrequencyProblem(
+                    **base,
+                    method=method,
+                    subspace=subspace,
+                    start="random" if starts > 1 else "zero",
+                    seed=seed,
+                )
+                r, wall, cpu = _timed(lambda p=p: run_frequency(p))
+                ok = bool(r.optimizer.converged and np.abs(r.rel_errors).max() < 5e-3)
+                runs.append(
+                    {
+                        "converged": ok,
+                        "wall_s": wall,
+                        "cpu_s": cpu,
+                        "ffe": r.optimizer.n_full,
+                        "spfe": r.optimizer.n_sub,
+                    }
+                )
+            n = base["n_harmonics"]
+            rows.append(
+                _row(model, f"{method.upper()} ({n})", ("SP" if subspace else "Full") + "+CM", runs)
+            )
+    return rows
+
+
+def mass_table():
+    rows = []
+    for model, objective, shape in (
+        ("Egg (float)", "float", egg()),
+        ("Leaning egg (stand)", "stand", leaning_shape(lean=0.5)),
+    ):
+        for subspace in (False, True):
+            p = MassProblem(objective, n_harmonics=72, subspace=subspace)
+            r, wall, cpu = _timed(lambda p=p, shape=shape: run_mass(p, shape))
+            s = r.summary()
+            ok = (r.optimizer.converged or r.optimizer.reason == "stalled") and (
+                s.get("support_margin", 1.0) > 0 and abs(s.get("buoyancy_rel_error", 0)) < 1e-4
+            )
+            rows.append(
+                _row(
+                    model,
+                    "QN (72)",
+                    ("SP" if subspace else "Full") + "+CM",
+                    [
+                        {
+                            "converged": ok,
+                            "wall_s": wall,
+                            "cpu_s": cpu,
+                            "ffe": r.optimizer.n_full,
+                            "spfe": r.optimizer.n_sub,
+                        }
+                    ],
+                )
+            )
+    return rows
+
+
+def markdown(rows) -> str:
+    head = "| model | algo. | variant | conv. | wall (s) | CPU (s) | #ffe | #spfe |\n"
+    head += "| --- | --- | --- | --- | --- | --- | --- | --- |\n"
+    fmt = lambda v: (
+        "n/a"
+        if v is None or (isinstance(v, float) and np.isnan(v))
+        else (f"{v:.3g}" if isinstance(v, float) else str(v))
+    )
+    return head + "".join(
+        f"| {r['model']} | {r['algo']} | {r['variant']} | {r['conv']} | {fmt(r['wall_s'])} | "
+        f"{fmt(r['cpu_s'])} | {fmt(r['ffe'])} | {fmt(r['spfe'])} |\n"
+        for r in rows
+    )
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--quick", action="store_true", help="fewer random starts")
+    ap.add_argument("--tables", default="1,2,4", help="which tables to run")
+    ap.add_argument("--algos", default="lm,qn", help="Table 1 local methods (lm, qn)")
+    ap.add_argument("--json", help="also write the rows as JSON")
+    args = ap.parse_args(argv)
+    tables = {t.strip() for t in args.tables.split(",")}
+    out = {}
+    if "1" in tables:
+        bar = dict(
+            shape="bar",
+            targets=(440.0, 1760.0, 4400.0, 8000.0),
+            n_harmonics=64,
+            mesh_size=0.006,
+            max_evals=120,
+            start_amplitude=0.001,
+        )
+        algos = tuple(a.strip() for a in args.algos.split(","))
+        rows = frequency_table("Bar A4 1:4:10:18.2", bar, 2 if args.quick else 5, algos)
+        out["table1"] = rows
+        print("Table 1 (4-frequency bar, 64 parameters)\n\n" + markdown(rows), flush=True)
+    if "2" in tables:
+        fishp = dict(
+            shape="fish",
+            length=0.2,
+            thickness=0.008,
+            modes="all",
+            targets=(1200.0, 2700.0, 3300.0, 4800.0),
+            n_harmonics=18,
+            mesh_size=0.01,
+            max_evals=150,
+            start_amplitude=0.002,
+        )
+        rows = frequency_table("Fish", fishp, 3 if args.quick else 10, algos=("qn",))
+        out["table2"] = rows
+        print(
+            "Table 2 (fish, fundamental + 3 overtones, 18 parameters)\n\n" + markdown(rows),
+            flush=True,
+        )
+    if "4" in tables:
+        rows = mass_table()
+        out["table4"] = rows
+        print("Table 4 (mass properties, 72 parameters)\n\n" + markdown(rows), flush=True)
+    if args.json:
+        with open(args.json, "w") as fh:
+            json.dump(out, fh, indent=2)
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,275 @@
+"""2.5D metallophone bars: a 2D outline extruded with a varying thickness, as a Wedge15 solid.
+
+The top face is flat (z = 0, the struck face); the bottom is z = −t(x, y). The thickness per
+outline vertex is t = clamp(Γ α + s): Γ holds the first m manifold harmonics of the outline's
+triangulation, ``clamp`` the soft clamp into [t_min, t_max] (paper §5.3), s the re-centring
+shift. One layer of quadratic serendipity wedges through the thickness represents bending
+exactly to the element's order (quadratic displacement through the thickness).
+
+K and M are assembled on all dofs (a free bar: metallophone bars rest on cords at the nodal
+lines) and differentiated in the node coordinates by autograd, so ∂λ/∂α flows through the
+core eigen-solve.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from functools import cached_property
+
+import numpy as np
+import torch
+
+from torchfem.assembly import Assembler
+from torchfem.elements import Wedge15
+from torchfem.errors import TorchFEMError
+from torchfem.materials import Isotropic
+
+from .harmonics import SoftClamp, manifold_harmonics
+
+
+@dataclass(frozen=True)
+class Modes:
+    """Free-vibration modes: ``frequencies`` (n,) Hz ascending, ``eigenvalues`` (n,) (rad/s)²,
+    ``vectors`` (n_nodes, 3, n) M-orthonormal mode shapes, ``kind`` per mode ("vertical",
+    "other"), rigid-body modes excluded."""
+
+    frequencies: torch.Tensor
+    eigenvalues: torch.Tensor
+    vectors: torch.Tensor
+    kind: tuple[str, ...]
+
+
+class ExtrudedBar:
+    """A bar cut from plate along ``points``/``triangles`` with a thickness field.
+
+    Parameters
+    ----------
+    points : (n, 2) outline triangulation vertices in metres.
+    triangles : (t, 3) counter-clockwise.
+    material : :class:`~torchfem.materials.Isotropic` (E in Pa, density in kg/m³).
+    thickness : initial thickness in metres (float or (n,)).
+    bounds : (t_min, t_max) in metres for the soft clamp.
+    n_harmonics : m, the number of design parameters.
+    symmetric : keep the thickness mirror-symmetric about y = 0 (the outline and triangulation
+        must be symmetric); needed to tell vertical bending from torsion exactly.
+    """
+
+    def __init__(
+        self,
+        points,
+        triangles,
+        material: Isotropic,
+        thickness=0.01,
+        bounds=(0.002, 0.012),
+        n_harmonics: int = 16,
+        symmetric: bool = False,
+    ):
+        self.points = np.asarray(points, dtype=float)
+        self.triangles = np.asarray(triangles, dtype=np.int64)
+        self.material = material
+        self.clamp = SoftClamp(*bounds)
+        self.bounds = (float(bounds[0]), float(bounds[1]))
+        nv = len(self.points)
+        t0 = torch.as_tensor(thickness, dtype=torch.float64).expand(nv).clone()
+        if ((t0 <= bounds[0]) | (t0 >= bounds[1])).any():
+            raise TorchFEMError(
+                f"initial thickness must lie strictly inside the bounds {bounds}, got "
+                f"{float(t0.min()):.4g}..{float(t0.max()):.4g}"
+            )
+        self.mirror = _mirror_map(self.points) if symmetric else None
+        if symmetric and self.mirror is None:
+            raise TorchFEMError("symmetric=True needs an outline mesh symmetric about y = 0")
+        extra = 2 * n_harmonics if symmetric else n_harmonics
+        G = manifold_harmonics(self.points, self.triangles, min(extra, nv - 2))
+        if symmetric:
+            G = 0.5 * (G + G[self.mirror])
+            G = G[:, np.sqrt((G**2).mean(0)) > 0.5][:, :n_harmonics]  # even harmonics only
+            G = G / np.sqrt((G**2).mean(0))
+        if G.shape[1] < n_harmonics:
+            raise TorchFEMError(
+                f"the triangulation supports only {G.shape[1]} harmonics, asked {n_harmonics}"
+            )
+        self.basis = torch.as_tensor(G)
+        self.shift = self.clamp.inverse(t0)
+        self._build_connectivity()
+
+    # ------------------------------------------------------------------ geometry
+    @property
+    def n_params(self) -> int:
+        return self.basis.shape[1]
+
+    def thickness(self, alpha: torch.Tensor) -> torch.Tensor:
+        """Thickness per outline vertex (n,) in metres."""
+        return self.clamp(self.basis.to(alpha) @ alpha + self.shift.to(alpha))
+
+    def recentre(self, alpha: torch.Tensor) -> torch.Tensor:
+        """Make the current thickness the clamp's origin (paper §5.3); returns α = 0."""
+        self.shift = self.clamp.inverse(self.thickness(alpha.detach()))
+        return torch.zeros_like(alpha)
+
+    def _build_connectivity(self):
+        tri = self.triangles
+        nv = len(self.points)
+        e = np.sort(np.concatenate([tri[:, [0, 1]], tri[:, [1, 2]], tri[:, [2, 0]]]), axis=1)
+        edges, inv = np.unique(e, axis=0, return_inverse=True)
+        ne = len(edges)
+        t_edges = inv.reshape(3, -1).T  # (t, 3): edges (0,1), (1,2), (2,0)
+        # node blocks: bottom corners, top corners, bottom mids, top mids, vertical mids
+        bot, top = np.arange(nv), nv + np.arange(nv)
+        bmid, tmid = 2 * nv + np.arange(ne), 2 * nv + ne + np.arange(ne)
+        vmid = 2 * nv + 2 * ne + np.arange(nv)
+        cells = np.concatenate(
+            [bot[tri], top[tri], bmid[t_edges], tmid[t_edges], vmid[tri]], axis=1
+        )
+        self.edges = edges
+        self.cells = torch.as_tensor(cells)
+        self.n_nodes = 3 * nv + 2 * ne
+        d = 3
+        self.cell_dofs = (self.cells[:, :, None] * d + torch.arange(d)).reshape(len(cells), -1)
+        xy = np.concatenate(
+            [
+                self.points,
+                self.points,
+                self.points[edges].mean(1),
+                self.points[edges].mean(1),
+                self.points,
+            ]
+        )
+        self.xy = torch.as_tensor(xy)
+        # z = −w t: the weights that interpolate the vertex thickness to each node
+        self._depth_rows = np.concatenate([bot, bmid, vmid])
+
+    def nodes(self, alpha: torch.Tensor) -> torch.Tensor:
+        """Node coordinates (n_nodes, 3): top z = 0, bottom z = −t, mids interpolated."""
+        t = self.thickness(alpha)
+        nv = len(self.points)
+        ne = len(self.edges)
+        e = torch.as_tensor(self.edges, device=t.device)
+        z = torch.cat(
+            [
+                -t,
+                torch.zeros(nv, dtype=t.dtype, device=t.device),
+                -0.5 * (t[e[:, 0]] + t[e[:, 1]]),
+                torch.zeros(ne, dtype=t.dtype, device=t.device),
+                -0.5 * t,
+            ]
+        )
+        return torch.cat([self.xy.to(t), z[:, None]], dim=1)
+
+    # ------------------------------------------------------------------ physics
+    @cached_property
+    def assembler(self) -> Assembler:
+        return Assembler(self.cell_dofs, torch.ones(3 * self.n_nodes, dtype=torch.bool))
+
+    def matrices(self, alpha: torch.Tensor):
+        """CSR values (nnz,) of K and M on :attr:`assembler`'s pattern, differentiable in α."""
+        x = self.nodes(alpha)
+        coords = x[self.cells]
+        el = Wedge15()
+        Ke = isotropic_stiffness(el, coords, self.material)
+        Me = el.mass(coords, float(self.material.density))
+        return self.assembler.values(Ke), self.assembler.values(Me)
+
+    def modes(self, alpha: torch.Tensor, n: int = 12) -> Modes:
+        """The first ``n`` elastic modes (the 6 rigid-body modes are dropped)."""
+        from torchfem.linalg.eigen import eigsh
+
+        K, M = self.matrices(alpha)
+        pattern = self.assembler.pattern
+        # a shift well below the spectrum but not at round-off distance from the 6 rigid modes,
+        # so that their residuals are measured against a meaningful scale
+        dK, dM = pattern.diagonal(K.detach()), pattern.diagonal(M.detach())
+        sigma = -1e-5 * float((dK / dM).max())
+        pairs = eigsh(pattern, K, M, n + 6, sigma=sigma, backend="splu")
+        lam = pairs.eigenvalues[6:]
+        if float(lam[0].detach()) <= 1e-6 * float(lam[-1].detach()):
+            raise TorchFEMError("more than 6 zero-frequency modes: the bar is not connected")
+        V = pairs.eigenvectors[:, 6:].reshape(self.n_nodes, 3, -1)
+        freq = torch.sqrt(lam.clamp_min(0)) / (2 * torch.pi)
+        return Modes(freq, lam, V, self._classify(V.detach(), M.detach()))
+
+    def _classify(self, V, M) -> tuple[str, ...]:
+        """ "vertical" for modes dominated by z motion and even about y = 0 (bending in the
+        struck direction, and longitudinal-free); "other" otherwise (torsion, lateral bending,
+        in-plane modes)."""
+        Mn = self.assembler.pattern.scipy(M)
+        kinds = []
+        flat = V.reshape(3 * self.n_nodes, -1).cpu().numpy()
+        for i in range(V.shape[-1]):
+            v = flat[:, i]
+            e_all = float(v @ (Mn @ v))
+            vz = np.zeros_like(v)
+            vz[2::3] = v[2::3]
+            e_z = float(vz @ (Mn @ vz))
+            even = True
+            if self.node_mirror is not None:
+                u = V[:, :, i].cpu().numpy()
+                m = u[self.node_mirror] * np.array([1.0, -1.0, 1.0])
+                even = np.linalg.norm(u - m) < np.linalg.norm(u + m)
+            kinds.append("vertical" if e_z > 0.5 * e_all and even else "other")
+        return tuple(kinds)
+
+    @cached_property
+    def node_mirror(self) -> np.ndarray | None:
+        """Index of each node's mirror image about y = 0 (None for asymmetric outlines)."""
+        if self.mirror is None:
+            return None
+        x = self.nodes(torch.zeros(self.n_params, dtype=torch.float64)).numpy()
+        return _mirror_map(x, axis=1)
+
+    # ------------------------------------------------------------------ outputs
+    def surface(self, alpha: torch.Tensor):
+        """Closed triangle surface of the bar (vertices (n, 3), faces (f, 3)) for STL output:
+        the linear corners of every wedge's boundary faces."""
+        x = self.nodes(alpha).detach().cpu().numpy()
+        nv = len(self.points)
+        tri = self.triangles
+        faces = [tri[:, [0, 2, 1]], nv + tri]  # bottom (outward −z), top
+        # side walls along boundary edges
+        e = np.concatenate([tri[:, [0, 1]], tri[:, [1, 2]], tri[:, [2, 0]]])
+        key = np.sort(e, axis=1)
+        _, inv, cnt = np.unique(key, axis=0, return_inverse=True, return_counts=True)
+        bnd = e[cnt[inv] == 1]  # oriented counter-clockwise around the outline
+        a, b = bnd[:, 0], bnd[:, 1]
+        faces += [np.column_stack([a, b, nv + b]), np.column_stack([a, nv + b, nv + a])]
+        used = np.arange(2 * nv)
+        return x[used], np.concatenate(faces)
+
+    def volume(self, alpha: torch.Tensor) -> torch.Tensor:
+        x = self.nodes(alpha)
+        return Wedge15().volume(x[self.cells]).sum()
+
+
+def isotropic_stiffness(element, coords: torch.Tensor, material: Isotropic) -> torch.Tensor:
+    """Element stiffness matrices (n_cells, 3k, 3k) of an isotropic material from the shape
+    gradients directly, K_aibj = ∫ λ g_ai g_bj + μ g_aj g_bi + μ δ_ij g_a·g_b dV.
+
+    Equal to :meth:`Element.stiffness` with the isotropic Voigt tensor, without forming B
+    matrices: several times faster forward and backward.
+    """
+    E, nu = float(material.E), float(material.nu)
+    lam = E * nu / ((1 + nu) * (1 - 2 * nu))
+    mu = E / (2 * (1 + nu))
+    g, dV, _ = element.gradients(coords)  # (c, q, a, 3), (c, q)
+    gw = g * dV[..., None, None]
+    K = lam * torch.einsum("cqai,cqbj->caibj", gw, g)
+    K = K + mu * torch.einsum("cqaj,cqbi->caibj", gw, g)
+    dots = torch.einsum("cqak,cqbk->cab", gw, g)
+    eye = torch.eye(3, dtype=g.dtype, device=g.device)
+    K = K + mu * dots[:, :, None, :, None] * eye[None, None, :, None, :]
+    n = coords.shape[1] * 3
+    return K.reshape(len(coords), n, n)
+
+
+def _mirror_map(x: np.ndarray, axis: int = 1) -> np.ndarray | None:
+    """For each point, the index of its mirror image about coordinate ``axis`` = 0, or None."""
+    from scipy.spatial import cKDTree
+
+    x = np.asarray(x, dtype=float)
+    y = x.copy()
+    y[:, axis] *= -1
+    d, idx = cKDTree(x).query(y)
+    scale = float(np.ptp(x, axis=0).max())
+    if d.max() > 1e-9 * scale:
+        return None
+    return idx

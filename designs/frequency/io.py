@@ -1,0 +1,83 @@
+"""Result directories of frequency designs (``docs/results.md``, format version 1).
+
+``density`` is the bar as a height map: the thickness over t_max on a grid over the outline's
+bounding box (0 outside the outline), so a result reader sees the plate it is cut from. The exact
+geometry is in ``nodes``/``faces`` (the closed surface, metres) and ``thickness`` per outline
+vertex with ``outline_points``/``outline_triangles``.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ..result import Result, write_result
+from .sound import spectrum_dict
+
+
+def height_map(bar, thickness, cell: float) -> tuple[np.ndarray, tuple, tuple]:
+    """Thickness / t_max on a grid (nx, ny) of ``cell``-sized cells, linear per triangle."""
+    from matplotlib.tri import LinearTriInterpolator, Triangulation
+
+    lo, hi = bar.points.min(0), bar.points.max(0)
+    n = np.maximum(1, np.ceil((hi - lo) / cell).astype(int))
+    cx = lo[0] + (np.arange(n[0]) + 0.5) * cell
+    cy = lo[1] + (np.arange(n[1]) + 0.5) * cell
+    X, Y = np.meshgrid(cx, cy, indexing="ij")
+    tri = Triangulation(bar.points[:, 0], bar.points[:, 1], bar.triangles)
+    t = LinearTriInterpolator(tri, thickness)(X, Y)
+    density = np.ma.filled(t, 0.0) / bar.bounds[1]
+    return np.clip(density, 0, 1), (cell, cell), (float(lo[0]), float(lo[1]))
+
+
+def to_result(result) -> Result:
+    """The :class:`~designs.result.Result` of a :class:`~designs.frequency.FrequencyResult`."""
+    p, bar = result.problem, result.bar
+    V, F = bar.surface(result.alpha)
+    density, cell, origin = height_map(bar, result.thickness, p.mesh_size / 2)
+    opt = result.optimizer
+    return Result(
+        design="frequency",
+        density=density,
+        cell_size=cell,
+        origin=origin,
+        problem=p.to_dict(),
+        settings={
+            "method": p.method,
+            "subspace": p.subspace,
+            "tau": p.tau,
+            "tol": p.tol,
+            "max_evals": p.max_evals,
+        },
+        summary={**result.summary(), "spectrum": spectrum_dict(result)},
+        history={
+            "objective": opt.history["objective"],
+            "space": opt.history["space"],
+            "time_s": opt.history["time"],
+        },
+        timings={"total_s": result.seconds},
+        seed=p.seed,
+        fields={
+            "nodes": V,
+            "faces": F.astype(np.int64),
+            "thickness": result.thickness,
+            "outline_points": bar.points,
+            "outline_triangles": bar.triangles,
+            "alpha": result.alpha.numpy(),
+            "frequencies": result.frequencies,
+        },
+        field_descriptions={
+            "nodes": "closed surface of the bar, vertices (n, 3) in metres",
+            "faces": "closed surface triangles (f, 3)",
+            "thickness": "thickness per outline vertex (m)",
+            "outline_points": "outline triangulation vertices (n, 2), m",
+            "outline_triangles": "outline triangulation (t, 3)",
+            "alpha": "design parameters (manifold-harmonic coefficients, m)",
+            "frequencies": "computed elastic mode frequencies (Hz)",
+        },
+        length_unit="m",
+    )
+
+
+def save(out, result):
+    """Write the result directory; returns its path."""
+    return write_result(out, to_result(result))

@@ -1,0 +1,205 @@
+"""Hollowed closed surfaces: the offset-surface model (Musialski et al. 2015/2016, §5.1).
+
+The outer surface x̄ stays fixed; the inner surface is x_i = x̄_i − δ'_i ν_i with ν the outward
+vertex normals, δ' = clamp(Γ_m α + s) the wall thickness per vertex, Γ_m the first m manifold
+harmonics of the outer surface and ``clamp`` the soft clamp into [min_wall, max_wall_i] (§5.3).
+``max_wall_i`` is a fraction of the distance to the opposite side along −ν (a ray cast), so
+walls from opposite sides cannot cross. Mass properties of the solid between both surfaces come
+from the divergence theorem (:func:`torchfem.quantities.surface_mass_properties`), differentiable
+in α.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import torch
+
+from designs.frequency.harmonics import SoftClamp, manifold_harmonics
+from torchfem.errors import TorchFEMError
+from torchfem.quantities import surface_mass_properties
+
+
+def load_surface(path_or_mesh):
+    """A watertight trimesh from a file or a trimesh; a clear error otherwise."""
+    import trimesh
+
+    if isinstance(path_or_mesh, trimesh.Trimesh):
+        mesh = path_or_mesh
+    else:
+        from pathlib import Path
+
+        p = Path(path_or_mesh)
+        if not p.exists():
+            raise FileNotFoundError(f"shape file not found: {p}")
+        mesh = trimesh.load_mesh(p, process=True)
+        if not isinstance(mesh, trimesh.Trimesh):
+            raise TorchFEMError(f"{p} does not hold a single triangle mesh")
+    if not mesh.is_watertight:
+        broken = trimesh.repair.broken_faces(mesh)
+        raise TorchFEMError(
+            f"mass objectives need a closed (watertight) surface; this one has {len(broken)} "
+            "faces on open or non-manifold edges (repair it, e.g. trimesh.repair.fill_holes)"
+        )
+    if not mesh.is_winding_consistent:
+        raise TorchFEMError("the surface's faces are inconsistently oriented")
+    if mesh.volume < 0:
+        mesh = mesh.copy()
+        mesh.invert()
+    return mesh
+
+
+class OffsetShell:
+    """A hollow version of a closed surface with a wall-thickness field.
+
+    Parameters
+    ----------
+    mesh : watertight trimesh (the outer surface, model units).
+    n_harmonics : m, the number of design parameters.
+    min_wall : smallest wall thickness (model units).
+    max_fraction : largest wall as a fraction of the inner distance along −ν (< 0.5).
+    initial : initial wall as a fraction between min and max wall (0.5: the clamp's centre).
+    smoothing : iterations of neighbour averaging of the vertex normals for the offset
+        directions ν (a discrete stand-in for the smoothed mean-curvature-flow field of the
+        paper: directions bend towards the inside at sharp rims, so inner walls do not cross).
+    """
+
+    def __init__(
+        self,
+        mesh,
+        n_harmonics: int = 72,
+        min_wall: float | None = None,
+        max_fraction: float = 0.35,
+        initial: float = 0.5,
+        smoothing: int = 20,
+    ):
+        self.mesh = load_surface(mesh)
+        V = np.asarray(self.mesh.vertices, dtype=float)
+        F = np.asarray(self.mesh.faces, dtype=np.int64)
+        self.outer = torch.as_tensor(V)
+        self.faces = torch.as_tensor(F)
+        directions = offset_directions(self.mesh, smoothing)
+        self.normals = torch.as_tensor(directions)
+        size = float(np.ptp(V, axis=0).max())
+        self.size = size
+        depth = _inner_depth(self.mesh, directions)
+        # a wall may not outgrow its neighbours' room: that folds the inner surface at rims
+        nb = self.mesh.vertex_neighbors
+        depth = np.array([min(depth[i], *(depth[j] for j in nb[i])) for i in range(len(V))])
+        lo = 0.01 * size if min_wall is None else float(min_wall)
+        # an offset beyond the local radius of curvature makes a swallowtail (a fold)
+        hi = np.minimum(
+            max_fraction * depth, 0.8 / np.maximum(_max_curvature(V, directions, nb), 1e-12 / size)
+        )
+        if (hi <= lo * 1.05).any():
+            bad = int((hi <= lo * 1.05).sum())
+            raise TorchFEMError(
+                f"{bad} vertices have no room for a wall of min_wall={lo:.3g}: the shape is too "
+                "thin there; lower min_wall"
+            )
+        self.clamp = SoftClamp(torch.full((len(V),), lo, dtype=torch.float64), torch.as_tensor(hi))
+        self.basis = torch.as_tensor(manifold_harmonics(V, F, n_harmonics))
+        w0 = self.clamp.lower + initial * (self.clamp.upper - self.clamp.lower)
+        self.shift = self.clamp.inverse(w0)
+
+    @property
+    def n_params(self) -> int:
+        return self.basis.shape[1]
+
+    def wall(self, alpha: torch.Tensor) -> torch.Tensor:
+        """Wall thickness per vertex (n,)."""
+        return self.clamp(self.basis.to(alpha) @ alpha + self.shift.to(alpha))
+
+    def recentre(self, alpha: torch.Tensor) -> torch.Tensor:
+        """Re-centre the clamp on the current walls (paper §5.3); returns α = 0."""
+        self.shift = self.clamp.inverse(self.wall(alpha.detach()))
+        return torch.zeros_like(alpha)
+
+    def inner(self, alpha: torch.Tensor) -> torch.Tensor:
+        """Inner surface vertices (n, 3)."""
+        return self.outer.to(alpha) - self.wall(alpha)[:, None] * self.normals.to(alpha)
+
+    def surfaces(self, alpha: torch.Tensor):
+        """Vertices (2n, 3) and faces (2f, 3) of the hollow solid: the outer surface and the
+        inner one with flipped faces (normals into the cavity)."""
+        n = len(self.outer)
+        V = torch.cat([self.outer.to(alpha), self.inner(alpha)])
+        F = torch.cat([self.faces, self.faces[:, [0, 2, 1]] + n])
+        return V, F
+
+    def mass_properties(self, alpha: torch.Tensor, density: float = 1.0) -> dict:
+        """Volume, mass, centre and inertia of the hollow solid (differentiable in α)."""
+        V, F = self.surfaces(alpha)
+        return surface_mass_properties(V, F, density, check=False)
+
+    def folded_faces(self, alpha: torch.Tensor) -> int:
+        """Inner-surface triangles whose orientation flipped against their outer twin (a fold
+        of the offset surface, which would make the solid invalid)."""
+        x = self.inner(alpha.detach()).numpy()
+        y = self.outer.numpy()
+        f = self.faces.numpy()
+        ni = np.cross(x[f[:, 1]] - x[f[:, 0]], x[f[:, 2]] - x[f[:, 0]])
+        no = np.cross(y[f[:, 1]] - y[f[:, 0]], y[f[:, 2]] - y[f[:, 0]])
+        return int(((ni * no).sum(1) <= 0).sum())
+
+    def outer_properties(self) -> dict:
+        """Mass properties of the full solid inside the outer surface (centre of buoyancy)."""
+        return surface_mass_properties(self.outer, self.faces, 1.0)
+
+
+def _max_curvature(V, directions, neighbours) -> np.ndarray:
+    """Largest normal curvature per vertex from its 1-ring, κ_ij = 2 ν_i·(x_i − x_j)/|x_i − x_j|²
+    (positive where the surface is convex)."""
+    out = np.zeros(len(V))
+    for i, nb in enumerate(neighbours):
+        d = V[i] - V[np.asarray(nb)]
+        out[i] = (2 * (d @ directions[i]) / (d * d).sum(1)).max()
+    return out
+
+
+def offset_directions(mesh, iterations: int = 20) -> np.ndarray:
+    """Unit outward offset directions (n, 3): vertex normals averaged over the 1-ring
+    ``iterations`` times (uniform Laplacian smoothing of the normal field)."""
+    import scipy.sparse as sp
+
+    n = np.array(mesh.vertex_normals, dtype=float)
+    e = np.asarray(mesh.edges_unique)
+    nv = len(n)
+    A = sp.coo_matrix(
+        (np.ones(2 * len(e)), (np.r_[e[:, 0], e[:, 1]], np.r_[e[:, 1], e[:, 0]])), shape=(nv, nv)
+    ).tocsr()
+    A = A + sp.identity(nv)
+    A = sp.diags(1.0 / np.asarray(A.sum(1)).ravel()) @ A
+    for _ in range(iterations):
+        n = A @ n
+        n /= np.linalg.norm(n, axis=1, keepdims=True)
+    return n
+
+
+def _inner_depth(mesh, directions) -> np.ndarray:
+    """Distance from each vertex to the surface's other side along −direction: the nearest
+    Möller–Trumbore hit over all triangles (vectorized in chunks of rays)."""
+    n = np.asarray(directions, dtype=float)
+    V = np.asarray(mesh.vertices, dtype=float)
+    F = np.asarray(mesh.faces)
+    a, b, c = V[F[:, 0]], V[F[:, 1]], V[F[:, 2]]
+    e1, e2 = b - a, c - a
+    size = float(np.ptp(V, axis=0).max())
+    depth = np.full(len(V), np.inf)
+    chunk = max(1, 400_000 // len(F))
+    for s in range(0, len(V), chunk):
+        o, d = V[s : s + chunk, None, :], -n[s : s + chunk, None, :]
+        p = np.cross(d, e2[None])
+        det = (e1[None] * p).sum(-1)
+        ok = np.abs(det) > 1e-14 * size * size
+        inv = np.where(ok, 1.0 / np.where(ok, det, 1.0), 0.0)
+        t0 = o - a[None]
+        u = (t0 * p).sum(-1) * inv
+        q = np.cross(t0, e1[None])
+        v = (d * q).sum(-1) * inv
+        t = (e2[None] * q).sum(-1) * inv
+        hit = ok & (u >= 0) & (v >= 0) & (u + v <= 1) & (t > 1e-6 * size)
+        depth[s : s + chunk] = np.where(hit, t, np.inf).min(1)
+    if np.isinf(depth).any():
+        # grazing rays that slip between triangles: the median depth is a safe bound
+        depth[np.isinf(depth)] = np.median(depth[np.isfinite(depth)])
+    return depth

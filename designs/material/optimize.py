@@ -1,0 +1,329 @@
+"""Material design by L0-regularized ADMM (Li & Zheng 2022, §3.3) or L2 smoothing.
+
+Everything works in the scaled variable x = E / E_ref (bounds, residuals, tolerances, weights).
+
+E-step solver: SciPy's L-BFGS-B (Byrd–Lu–Nocedal–Zhu, the paper's own choice [31]) fed by the
+torch value and adjoint gradient. It handles the box constraints exactly through its generalized
+Cauchy point and subspace minimization, which a projected L-BFGS only approximates, and its cost
+is negligible beside the factorization of K(E) that each evaluation needs.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import asdict, dataclass, field
+
+import numpy as np
+import torch
+from scipy.optimize import Bounds, minimize
+
+from .adjacency import face_adjacency
+from .fidelity import Fidelity
+from .metrics import Quantization, displacement_errors, modulus_error, quantize
+from .problem import Problem
+from .solver import factorization_count
+
+
+@dataclass(frozen=True)
+class Settings:
+    """Optimizer settings.
+
+    Attributes
+    ----------
+    max_iterations : ADMM iterations (L0).
+    inner_iterations : L-BFGS-B iterations per E-step (L0), warm-started from the last E.
+    l2_iterations : L-BFGS-B iterations of the L2 problem.
+    eps_abs, eps_rel : Boyd et al.'s absolute and relative residual tolerances (the paper's
+        1e-2 and 1e-3), on the scaled variable.
+    patience : stop after this many ADMM iterations without a new best of
+        max(‖r‖/ε_pri, ‖s‖/ε_dual) (the paper's "long plateau").
+    min_iterations : ADMM iterations before the residual test may stop the run.
+    gtol : L-BFGS-B projected-gradient tolerance.
+    refit_iterations : L0 only, beyond the paper: after ADMM, fix the regions (the components of
+        the pairs with P_ij = 0) and refit one modulus per region to the data alone with this many
+        L-BFGS-B iterations (0: off). It removes the bias of the penalty terms (like refitting a
+        sparse support) and makes E exactly piecewise constant.
+    region_tol : equality tolerance of the quantization report, relative to E_ref.
+    palette : optional printable moduli (Pa) to snap to after the run.
+    backend : linear solver backend (``"default"``: PARDISO with reused analysis on CPU).
+    """
+
+    max_iterations: int = 300
+    inner_iterations: int = 10
+    l2_iterations: int = 1000
+    eps_abs: float = 1e-2
+    eps_rel: float = 1e-3
+    patience: int = 30
+    min_iterations: int = 2
+    gtol: float = 1e-12
+    refit_iterations: int = 100
+    region_tol: float = 1e-2
+    palette: tuple[float, ...] | None = None
+    backend: str = "default"
+
+
+@dataclass(frozen=True)
+class Result:
+    """Outcome of :func:`run`.
+
+    Attributes
+    ----------
+    E : (n_cells,) Young's modulus per element in Pa.
+    u : (n_cases, n_nodes, 3) displacements under each load case.
+    eps_u : ε_u per load case, eq. (15); ``eps_u_max`` the overall (max) value.
+    eps_E : ε_E, eq. (16), when the problem has a ground truth, else None.
+    quantization : distinct values and regions (and palette snap).
+    iterations : ADMM iterations (L0) or L-BFGS-B iterations (L2).
+    evaluations : fidelity evaluations (each one factorization and two multi-rhs solves).
+    factorizations : numeric factorizations counted by the solver backend (0 if unknown).
+    converged : the residual tolerances (L0) or L-BFGS-B's own test (L2) were met.
+    history : per-iteration lists (``objective``, ``fidelity``, ``primal``, ``dual``, …).
+    time_s : wall-clock seconds.
+    """
+
+    problem: Problem
+    settings: Settings
+    E: torch.Tensor
+    u: torch.Tensor
+    eps_u: tuple[float, ...]
+    eps_E: float | None
+    quantization: Quantization
+    iterations: int
+    evaluations: int
+    factorizations: int
+    converged: bool
+    history: dict = field(repr=False)
+    time_s: float = 0.0
+
+    @property
+    def eps_u_max(self) -> float:
+        return max(self.eps_u)
+
+    @property
+    def n_regions(self) -> int:
+        return self.quantization.n_regions
+
+    def summary(self) -> dict:
+        """Scalars for reports and ``--json``."""
+        q = self.quantization
+        out = {
+            "problem": self.problem.name,
+            "regularization": self.problem.regularization,
+            "n_cells": self.problem.mesh.n_cells,
+            "eps_u": self.eps_u_max,
+            "eps_u_cases": list(self.eps_u),
+            "eps_E": self.eps_E,
+            "n_regions": q.n_regions,
+            "n_values": q.n_values,
+            "iterations": self.iterations,
+            "evaluations": self.evaluations,
+            "factorizations": self.factorizations,
+            "converged": self.converged,
+            "time_s": self.time_s,
+        }
+        if q.eps_u_snapped is not None:
+            out["eps_u_snapped"] = max(q.eps_u_snapped)
+        return out
+
+
+class _Difference:
+    """The difference operator D x = (x_i − x_j) over face-adjacent pairs and its transpose."""
+
+    def __init__(self, pairs: torch.Tensor, n: int):
+        p = pairs.cpu().numpy()
+        self.i, self.j, self.n = p[:, 0], p[:, 1], n
+
+    def __call__(self, x: np.ndarray) -> np.ndarray:
+        return x[self.i] - x[self.j]
+
+    def T(self, v: np.ndarray) -> np.ndarray:
+        return np.bincount(self.i, v, self.n) - np.bincount(self.j, v, self.n)
+
+
+def hard_threshold(v: np.ndarray, mu: float, r_p: float) -> np.ndarray:
+    """The P-step, eq. (12): keep v = D x + λ/r_p where v² > 2μ/r_p, else 0."""
+    return np.where(v * v > 2.0 * mu / r_p, v, 0.0)
+
+
+def run(problem: Problem, settings: Settings | None = None, *, callback=None) -> Result:
+    """Solve the material-design problem with the problem's regularization.
+
+    Parameters
+    ----------
+    problem : the :class:`Problem` (with targets).
+    settings : optimizer :class:`Settings`.
+    callback : optional ``f(iteration, x, info_dict)`` after each ADMM iteration.
+
+    Returns
+    -------
+    Result
+    """
+    settings = settings or Settings()
+    t0 = time.perf_counter()
+    fid = Fidelity(problem, backend=settings.backend)
+    pairs = face_adjacency(problem.mesh)
+    D = _Difference(pairs, problem.mesh.n_cells)
+    lo, hi = problem.E_min / problem.e_ref, problem.E_max / problem.e_ref
+    x0 = problem.E_init / problem.e_ref if problem.E_init is not None else fid.best_uniform()
+    x = np.full(problem.mesh.n_cells, float(np.clip(x0, lo, hi)))
+    bounds = Bounds(np.full_like(x, lo), np.full_like(x, hi))
+    if problem.regularization == "l2":
+        x, iterations, converged, history = _run_l2(fid, D, x, bounds, problem, settings)
+    else:
+        x, iterations, converged, history = _run_l0(fid, D, x, bounds, problem, settings, callback)
+    dtype, device = problem.mesh.dtype, problem.mesh.device
+    xt = torch.as_tensor(x, dtype=dtype, device=device)
+    with torch.no_grad():
+        u = fid.displacements(xt)
+    E = xt * problem.e_ref
+    eps_u = tuple(displacement_errors(fid.observed(u), fid.targets))
+    eps_E = None if problem.E_true is None else modulus_error(E, problem.E_true.to(E))
+    q = quantize(E, pairs, settings.region_tol * problem.e_ref, settings.palette, fid)
+    fact = factorization_count(fid.model.assembler.pattern)
+    return Result(
+        problem=problem,
+        settings=settings,
+        E=E,
+        u=u,
+        eps_u=eps_u,
+        eps_E=eps_E,
+        quantization=q,
+        iterations=iterations,
+        evaluations=fid.evaluations,
+        factorizations=fact,
+        converged=converged,
+        history=history,
+        time_s=time.perf_counter() - t0,
+    )
+
+
+def _run_l2(fid, D, x, bounds, problem, settings):
+    """min ½‖(Su − ū)/u_ref‖² + μ Σ (x_i − x_j)² on the box, one L-BFGS-B run."""
+    history = {"objective": [], "fidelity": []}
+    mu = problem.mu
+
+    def fun(z):
+        f, g = fid.value_and_grad(z)
+        d = D(z)
+        return f + mu * float(d @ d), g + 2.0 * mu * D.T(d)
+
+    res = minimize(
+        fun,
+        x,
+        jac=True,
+        method="L-BFGS-B",
+        bounds=bounds,
+        options={"maxiter": settings.l2_iterations, "gtol": settings.gtol, "ftol": 1e-15},
+    )
+    # history from the optimizer's final state (per-iteration values cost extra solves)
+    history["objective"].append(float(res.fun))
+    history["fidelity"].append(float(fid.value_and_grad(res.x)[0]))
+    return res.x, int(res.nit), bool(res.success), history
+
+
+def _run_l0(fid, D, x, bounds, problem, settings, callback):
+    """ADMM in the paper's order: P-step (hard threshold), E-step (L-BFGS-B), λ-step."""
+    mu, r_p = problem.mu, problem.r_p
+    n_pairs, n = len(D.i), len(x)
+    lam = np.zeros(n_pairs)
+    P = D(x)
+    history = {
+        k: []
+        for k in ("objective", "fidelity", "primal", "dual", "eps_pri", "eps_dual", "nonzeros")
+    }
+    best, since_best, converged, it = np.inf, 0, False, 0
+    for it in range(1, settings.max_iterations + 1):
+        # 1. P-step: closed-form hard threshold (eq. 12)
+        P_old = P
+        P = hard_threshold(D(x) + lam / r_p, mu, r_p)
+
+        # 2. E-step: bound-constrained smooth minimization of eq. (13)
+        def fun(z, P=P, lam=lam):
+            f, g = fid.value_and_grad(z)
+            r = D(z) - P
+            val = f + 0.5 * r_p * float(r @ r) + float(lam @ r)
+            return val, g + D.T(r_p * r + lam)
+
+        res = minimize(
+            fun,
+            x,
+            jac=True,
+            method="L-BFGS-B",
+            bounds=bounds,
+            options={"maxiter": settings.inner_iterations, "gtol": settings.gtol, "ftol": 1e-15},
+        )
+        x = res.x
+
+        # 3. λ-step (eq. 14)
+        Dx = D(x)
+        r = Dx - P
+        lam = lam + r_p * r
+
+        # residuals and tolerances (Boyd et al. §3.3)
+        primal = float(np.linalg.norm(r))
+        dual = float(np.linalg.norm(r_p * D.T(P - P_old)))
+        eps_pri = np.sqrt(n_pairs) * settings.eps_abs + settings.eps_rel * max(
+            float(np.linalg.norm(Dx)), float(np.linalg.norm(P))
+        )
+        eps_dual = np.sqrt(n) * settings.eps_abs + settings.eps_rel * float(
+            np.linalg.norm(D.T(lam))
+        )
+        f_val = float(res.fun) - 0.5 * r_p * float(r @ r) - float((lam - r_p * r) @ r)
+        history["fidelity"].append(f_val)
+        history["objective"].append(f_val + mu * int(np.count_nonzero(P)))
+        history["primal"].append(primal)
+        history["dual"].append(dual)
+        history["eps_pri"].append(float(eps_pri))
+        history["eps_dual"].append(float(eps_dual))
+        history["nonzeros"].append(int(np.count_nonzero(P)))
+        if callback is not None:
+            callback(it, x, {k: v[-1] for k, v in history.items()})
+        if it >= settings.min_iterations and primal <= eps_pri and dual <= eps_dual:
+            converged = True
+            break
+        score = max(primal / eps_pri, dual / eps_dual)
+        if score < best * (1 - 1e-3):
+            best, since_best = score, 0
+        else:
+            since_best += 1
+            if since_best >= settings.patience:
+                break
+    history["fidelity_admm"] = [history["fidelity"][-1]] if history["fidelity"] else []
+    if settings.refit_iterations > 0:
+        x, f_refit = _refit_regions(fid, D, P, x, bounds, settings)
+        history["fidelity_refit"] = [f_refit]
+    return x, it, converged, history
+
+
+def _refit_regions(fid, D, P, x, bounds, settings):
+    """Fit one value per region (components of the pairs with P = 0) to the data alone."""
+    import scipy.sparse as sp
+    from scipy.sparse.csgraph import connected_components
+
+    n = len(x)
+    tied = P == 0
+    graph = sp.coo_matrix((np.ones(int(tied.sum())), (D.i[tied], D.j[tied])), shape=(n, n))
+    n_regions, labels = connected_components(graph, directed=False)
+    count = np.bincount(labels, minlength=n_regions)
+    z0 = np.bincount(labels, x, n_regions) / count
+
+    def fun(z):
+        f, g = fid.value_and_grad(z[labels])
+        return f, np.bincount(labels, g, n_regions)
+
+    res = minimize(
+        fun,
+        z0,
+        jac=True,
+        method="L-BFGS-B",
+        bounds=Bounds(np.full(n_regions, bounds.lb[0]), np.full(n_regions, bounds.ub[0])),
+        options={"maxiter": settings.refit_iterations, "gtol": settings.gtol, "ftol": 1e-15},
+    )
+    return res.x[labels], float(res.fun)
+
+
+def settings_dict(settings: Settings) -> dict:
+    """Settings as plain data for result.json."""
+    d = asdict(settings)
+    d["palette"] = None if settings.palette is None else list(settings.palette)
+    return d

@@ -1,0 +1,172 @@
+"""The result of a design run and its directory writer (format version 1, ``docs/results.md``).
+
+Every design returns a :class:`Result`; :func:`write_result` (or :meth:`Result.save`) writes
+``result.npz`` and ``result.json`` atomically (temporary file in the same folder, then rename).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import io
+import json
+import math
+import os
+import platform
+import tempfile
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+FORMAT_VERSION = 1
+
+__all__ = ["FORMAT_VERSION", "Result", "versions", "write_atomic", "write_result"]
+
+
+def versions() -> dict:
+    """Versions of the packages that produced a result."""
+    import torch
+
+    import torchfem
+
+    return {
+        "torchfem": torchfem.__version__,
+        "torch": torch.__version__,
+        "numpy": np.__version__,
+        "python": platform.python_version(),
+    }
+
+
+@dataclass(frozen=True)
+class Result:
+    """What a design run produced.
+
+    Attributes
+    ----------
+    design : the design method, e.g. ``"compliance"``.
+    density : ``grid_shape`` float64 in [0, 1], indexed ``[ix, iy(, iz)]``.
+    cell_size, origin : (dim,) cell edge lengths and first node coordinates (model units).
+    problem : the problem as a dict (the keys of its TOML file).
+    settings : optimizer and solver settings.
+    summary : final scalars (``compliance``, ``volume_fraction``, ``iterations`` …).
+    history : per-iteration lists (``objective``, ``volume_fraction``, ``change`` …).
+    timings : seconds (``total_s`` and splits).
+    seed : random seed or None.
+    anchors : ``grid_shape`` bool, cells touching a support or a load.
+    passive_solid, passive_void : ``grid_shape`` bool or None.
+    fields : extra arrays by key, described in ``field_descriptions``.
+    length_unit : unit of ``cell_size`` (``"model"`` when dimensionless).
+    path : the directory it was written to, if any.
+    """
+
+    design: str
+    density: np.ndarray
+    cell_size: tuple
+    origin: tuple
+    problem: dict
+    settings: dict
+    summary: dict
+    history: dict
+    timings: dict
+    seed: int | None = None
+    anchors: np.ndarray | None = None
+    passive_solid: np.ndarray | None = None
+    passive_void: np.ndarray | None = None
+    fields: dict = field(default_factory=dict)
+    field_descriptions: dict = field(default_factory=dict)
+    length_unit: str = "model"
+    path: Path | None = None
+
+    @property
+    def grid_shape(self) -> tuple[int, ...]:
+        return tuple(self.density.shape)
+
+    def save(self, path) -> Path:
+        """Write this result to directory ``path`` (created if needed); returns the path."""
+        return write_result(path, self)
+
+
+def _plain(value):
+    """JSON-safe copy: numpy/torch scalars and arrays to lists, non-finite floats to None."""
+    if hasattr(value, "tolist"):
+        value = value.tolist()
+    if isinstance(value, dict):
+        return {str(k): _plain(v) for k, v in value.items()}
+    if isinstance(value, list | tuple):
+        return [_plain(v) for v in value]
+    if isinstance(value, Path):
+        return str(value)
+    if isinstance(value, float) and not math.isfinite(value):
+        return None
+    return value
+
+
+def write_atomic(path, data: bytes) -> Path:
+    """Write ``data`` to ``path`` through a temporary file in the same folder and a rename."""
+    path = Path(path)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", dir=path.parent)
+    try:
+        with os.fdopen(fd, "wb") as fh:
+            fh.write(data)
+        os.replace(tmp, path)
+    except BaseException:
+        with contextlib.suppress(FileNotFoundError):
+            os.unlink(tmp)
+        raise
+    return path
+
+
+def write_result(path, result: Result) -> Path:
+    """Write ``result`` as a result directory (``result.npz`` + ``result.json``, version 1)."""
+    path = Path(path)
+    path.mkdir(parents=True, exist_ok=True)
+    density = np.clip(np.asarray(result.density, dtype=np.float64), 0.0, 1.0)
+    shape = density.shape
+    dim = len(shape)
+    arrays = {
+        "density": density,
+        "grid_shape": np.asarray(shape, dtype=np.int64),
+        "cell_size": np.broadcast_to(np.asarray(result.cell_size, dtype=np.float64), (dim,)),
+        "origin": np.broadcast_to(np.asarray(result.origin, dtype=np.float64), (dim,)),
+        "anchors": (
+            np.zeros(shape, bool) if result.anchors is None else np.asarray(result.anchors, bool)
+        ),
+    }
+    descriptions = {
+        "density": "design density per cell in [0, 1], indexed [ix, iy(, iz)]",
+        "grid_shape": "cells per axis",
+        "cell_size": "cell edge lengths",
+        "origin": "coordinates of the first node",
+        "anchors": "cells touching a support or a load",
+    }
+    for key, desc in (("passive_solid", "cells fixed solid"), ("passive_void", "cells fixed void")):
+        value = getattr(result, key)
+        if value is not None:
+            arrays[key] = np.asarray(value, bool)
+            descriptions[key] = desc
+    for key, value in result.fields.items():
+        arrays[key] = np.asarray(value)
+        descriptions[key] = result.field_descriptions.get(key, key)
+    for key in ("anchors", "passive_solid", "passive_void"):
+        if key in arrays and arrays[key].shape != shape:
+            raise ValueError(f"{key} has shape {arrays[key].shape}, density has {shape}")
+    buf = io.BytesIO()
+    np.savez(buf, **{k: np.ascontiguousarray(v) for k, v in arrays.items()})
+    meta = {
+        "format_version": FORMAT_VERSION,
+        "design": result.design,
+        "problem": result.problem,
+        "settings": result.settings,
+        "summary": result.summary,
+        "history": result.history,
+        "timings": result.timings,
+        "versions": versions(),
+        "seed": result.seed,
+        "fields": descriptions,
+        "length_unit": result.length_unit,
+    }
+    text = json.dumps(_plain(meta), indent=2, allow_nan=False)
+    # npz first: a reader that finds result.json always finds the arrays it describes
+    write_atomic(path / "result.npz", buf.getvalue())
+    write_atomic(path / "result.json", text.encode("utf-8"))
+    return path

@@ -1,0 +1,303 @@
+"""Unit checks of designs.appearance: exemplars, the appearance energy (eq. 2) and its closed-form
+derivative, PatchMatch and the level model (passive cells, symmetry, self-weight)."""
+
+import cv2
+import numpy as np
+import pytest
+import torch
+
+from designs.appearance import (
+    AppearanceProblem,
+    AppearanceSettings,
+    ExemplarIndex,
+    LevelModel,
+    appearance_energy,
+    appearance_gradient,
+    binary_appearance_energy,
+    builtin_problem,
+    exact_matches,
+    exemplar_from_image,
+    exemplar_to_image,
+    level_shapes,
+    load_exemplar,
+    make_exemplar,
+    match_counts,
+    occurrence_map,
+    patchmatch,
+    procedural_exemplar,
+    random_matches,
+    target_patches,
+    upsample_matches,
+)
+from torchfem.errors import TorchFEMError
+
+# ---------------------------------------------------------------- exemplars
+
+
+@pytest.mark.parametrize("kind", ["cells", "grid", "sponge", "web"])
+def test_procedural_exemplars_are_binary_seeded_patterns(kind):
+    a = procedural_exemplar(kind, (64, 48), seed=3)
+    b = procedural_exemplar(kind, (64, 48), seed=3)
+    assert a.shape == (64, 48)
+    assert set(torch.unique(a).tolist()) == {0.0, 1.0}
+    assert torch.equal(a, b)
+    assert 0.05 < float(a.mean()) < 0.8  # a pattern, not a flat image
+    if kind != "grid":  # the grid's seed only shifts its phase
+        assert not torch.equal(a, procedural_exemplar(kind, (64, 48), seed=4))
+
+
+def test_load_exemplar_otsu_orientation_and_invert(tmp_path):
+    # a grey image: dark left half (40), bright right half (200) with a bright top-left square
+    img = np.full((30, 40), 40, np.uint8)
+    img[:, 20:] = 200
+    img[:5, :5] = 210  # top rows of the image = high y
+    path = tmp_path / "ex.png"
+    cv2.imwrite(str(path), img)
+    ex = load_exemplar(path)
+    assert ex.shape == (40, 30)  # [ix, iy]
+    assert float(ex[30, 10]) == 1.0 and float(ex[5, 10]) == 0.0
+    assert float(ex[0, 29]) == 1.0  # top-left of the image is x = 0, y = top
+    inv = load_exemplar(path, invert=True)
+    assert torch.equal(inv, 1 - ex)
+    assert np.array_equal(exemplar_to_image(ex) > 0, img > 120)
+    jpg = tmp_path / "ex.jpg"
+    cv2.imwrite(str(jpg), img)
+    assert torch.equal(load_exemplar(jpg), ex)
+
+
+def test_exemplar_errors(tmp_path):
+    with pytest.raises(FileNotFoundError, match="not found"):
+        load_exemplar(tmp_path / "missing.png")
+    bad = tmp_path / "bad.png"
+    bad.write_bytes(b"not an image")
+    with pytest.raises(TorchFEMError, match="cannot read"):
+        load_exemplar(bad)
+    with pytest.raises(TorchFEMError, match="uniform"):
+        exemplar_from_image(np.zeros((20, 20), np.uint8))
+    with pytest.raises(FileNotFoundError, match="neither a built-in pattern"):
+        make_exemplar("stripes?")
+    with pytest.raises(TorchFEMError, match="unknown procedural"):
+        procedural_exemplar("stripes", (20, 20))
+    with pytest.raises(TorchFEMError, match="smaller than the 15x15"):
+        ExemplarIndex(make_exemplar("cells", size=(12, 40)), 7)
+
+
+# ---------------------------------------------------------------- energy
+
+
+def _brute_energy(x, ex, matches, delta, r, eps):
+    """Eq. (2) by its definition: loops over e and every c with |c - e|_inf <= delta."""
+    a, b = x.shape
+    total = 0.0
+    for ex_ in range(a):
+        for ey in range(b):
+            for cx in range(max(0, ex_ - delta), min(a, ex_ + delta + 1)):
+                for cy in range(max(0, ey - delta), min(b, ey + delta + 1)):
+                    mx, my = matches[cx * b + cy].tolist()
+                    z = float(ex[mx + ex_ - cx, my + ey - cy])
+                    d = float(x[ex_, ey]) - z
+                    total += abs(d) ** r if eps == 0 else (d * d + eps) ** (r / 2)
+    return total
+
+
+def _setup(a=7, b=5, delta=2, seed=0):
+    g = torch.Generator().manual_seed(seed)
+    ex = make_exemplar("cells", size=(16, 14), feature=5, seed=seed)
+    index = ExemplarIndex(ex, delta, dtype=torch.float64)
+    matches = random_matches(a * b, index, g)
+    x = torch.rand(a, b, generator=g, dtype=torch.float64)
+    return ex, index, matches, x
+
+
+@pytest.mark.parametrize("eps", [0.0, 1e-3])
+def test_energy_matches_definition(eps):
+    ex, index, matches, x = _setup()
+    z = target_patches(ex, matches, 2)
+    A = appearance_energy(x, z, delta=2, r=1.2, eps=eps)
+    assert float(A) == pytest.approx(_brute_energy(x, ex, matches, 2, 1.2, eps), rel=1e-12)
+
+
+def test_autograd_equals_paper_closed_form_derivative():
+    ex, index, matches, x = _setup()
+    z = target_patches(ex, matches, 2)
+    xg = x.clone().requires_grad_(True)
+    (g_auto,) = torch.autograd.grad(appearance_energy(xg, z, delta=2, eps=1e-4), xg)
+    g_paper = appearance_gradient(x, z, delta=2, r=1.2, eps=1e-4)
+    torch.testing.assert_close(g_auto, g_paper, rtol=1e-12, atol=1e-12)
+    # and both are the derivative of the regularized energy (finite differences, float64)
+    f = lambda t: appearance_energy(t, z, delta=2, eps=1e-4)
+    assert torch.autograd.gradcheck(f, (xg,), eps=1e-6, atol=1e-5)
+
+
+def test_binary_counts_form_equals_general_form():
+    ex, index, matches, x = _setup(a=9, b=6)
+    z = target_patches(ex, matches, 2)
+    n1, nt = match_counts(index.patches, index.rows(matches), x.shape, 2)
+    for eps in (0.0, 1e-4):
+        a1 = appearance_energy(x, z, delta=2, eps=eps)
+        a2 = binary_appearance_energy(x, n1, nt, eps=eps)
+        assert float(a1) == pytest.approx(float(a2), rel=1e-12)
+    xg = x.clone().requires_grad_(True)
+    (g1,) = torch.autograd.grad(binary_appearance_energy(xg, n1, nt), xg)
+    torch.testing.assert_close(g1, appearance_gradient(x, z, delta=2, eps=1e-4))
+    # interior cells have all N^2 terms, corners (delta+1)^2
+    assert float(nt[4, 3]) == 25 and float(nt[0, 0]) == 9
+
+
+# ---------------------------------------------------------------- matching
+
+
+def _exact_costs(x, index, r):
+    """d(c, e') for all candidates by brute force: (n_cells, n_centers)."""
+    from designs.appearance import neighbourhood_patches
+
+    v, valid = neighbourhood_patches(x, index.delta)
+    P = index.patches.to(x.dtype)
+    d = (v[:, None, :] - P[None]).abs() ** r
+    return (d * valid[:, None, :]).sum(-1)
+
+
+def test_patchmatch_finds_exact_nearest_neighbours_of_an_exemplar_crop():
+    ex = make_exemplar("sponge", size=(40, 40), seed=2, feature=12)
+    index = ExemplarIndex(ex, 3)
+    x = ex[5:25, 8:24].clone()  # a crop: every interior cell has a zero-cost match
+    g = torch.Generator().manual_seed(0)
+    m = random_matches(x.numel(), index, g)
+    m, cost = patchmatch(x, index, m, None, passes=6, jumps=(8, 4, 2, 1), generator=g)
+    exact = _exact_costs(x, index, 1.2)
+    best = exact.min(1).values
+    got = exact.gather(1, index.rows(m)[:, None])[:, 0]
+    assert float((got - best).abs().max()) < 1e-4  # every cell reached its optimum
+    # and the reported cost is d up to the per-cell constant sum x^r
+    from designs.appearance import neighbourhood_patches
+
+    v, valid = neighbourhood_patches(x, 3)
+    const = ((v.abs() ** 1.2) * valid).sum(1)
+    torch.testing.assert_close(cost.double() + const, got, atol=1e-3, rtol=0)
+
+
+def test_exact_matches_are_the_brute_force_minimum():
+    ex = make_exemplar("cells", size=(30, 30), seed=1, feature=8)
+    index = ExemplarIndex(ex, 2)
+    x = torch.rand(9, 7, dtype=torch.float64)
+    m, _ = exact_matches(x, index)
+    exact = _exact_costs(x, index, 1.2)
+    got = exact.gather(1, index.rows(m)[:, None])[:, 0]
+    torch.testing.assert_close(got, exact.min(1).values, atol=1e-4, rtol=0)
+
+
+def test_occurrence_term_and_its_normalization():
+    ex = make_exemplar("cells", size=(30, 30), seed=1, feature=8)
+    index = ExemplarIndex(ex, 2)
+    g = torch.Generator().manual_seed(0)
+    m = random_matches(12 * 10, index, g)
+    O = occurrence_map(index, m)
+    assert float(O.sum()) == 120 * 25  # each neighbourhood covers N^2 pixels
+    # O at a pixel = number of matched neighbourhoods covering it (brute force)
+    brute = torch.zeros_like(O)
+    for cx, cy in m.tolist():
+        brute[cx - 2 : cx + 3, cy - 2 : cy + 3] += 1
+    torch.testing.assert_close(O, brute)
+    # a huge lambda_occ drives matches away from over-used pixels
+    x = torch.full((12, 10), 0.5)
+    m1, _ = patchmatch(x, index, m, O, lambda_occ=0.0, generator=g)
+    m2, _ = patchmatch(x, index, m, O, lambda_occ=1e6, generator=g)
+    pen = lambda mm: float(O[mm[:, 0], mm[:, 1]].sum())
+    assert pen(m2) < pen(m1)
+
+
+def test_upsample_matches_keeps_coherence():
+    ex = make_exemplar("cells", size=(40, 40), seed=1, feature=8)
+    index = ExemplarIndex(ex, 2)
+    coarse = torch.tensor([[10, 12], [10, 13], [11, 12], [11, 13]])  # a coherent 2x2 patch
+    fine = upsample_matches(coarse // 2 * 2 // 2, (2, 2), (4, 4), index)
+    assert fine.shape == (16, 2)
+    grid = fine.reshape(4, 4, 2)
+    assert torch.equal(grid[1, 0] - grid[0, 0], torch.tensor([1, 0]))
+
+
+@pytest.mark.skipif(not torch.cuda.is_available(), reason="needs a CUDA device")
+def test_patchmatch_on_cuda_matches_cpu_costs():
+    ex = make_exemplar("cells", size=(40, 40), seed=1, feature=8)
+    x = torch.rand(20, 16, dtype=torch.float64)
+    out = []
+    for dev in ("cpu", "cuda"):
+        index = ExemplarIndex(ex.to(dev), 3)
+        g = torch.Generator(device=dev).manual_seed(0)
+        m = random_matches(x.numel(), index, g)
+        m, cost = patchmatch(x.to(dev), index, m, None, passes=3, generator=g)
+        out.append(float(cost.sum()))
+    assert out[1] == pytest.approx(out[0], rel=0.05)
+
+
+# ---------------------------------------------------------------- problem and level model
+
+
+def test_problem_validation():
+    with pytest.raises(TorchFEMError, match="no supports"):
+        AppearanceProblem(nelx=8, nely=4, loads=((((0, 1), (1, 1)), (0, -1)),))
+    with pytest.raises(TorchFEMError, match="must not exceed"):
+        builtin_problem("bridge", vmin=0.5, vmax=0.3)
+    with pytest.raises(TorchFEMError, match="vmin > 0"):
+        builtin_problem("arch_selfweight", vmin=0.0)
+    with pytest.raises(TorchFEMError, match="alpha must be >= 1"):
+        AppearanceSettings(alpha=0.9)
+    with pytest.raises(TorchFEMError, match="multiple of"):
+        level_shapes(30, 16, 3)
+
+
+def test_problem_from_toml(tmp_path):
+    f = tmp_path / "p.toml"
+    f.write_text('problem = "bridge"\nnelx = 32\nnely = 16\nvmax = 0.3\n')
+    p = AppearanceProblem.from_toml(f)
+    assert (p.nelx, p.nely, p.vmax, p.name) == (32, 16, 0.3, "bridge")
+
+
+def test_level_model_passive_symmetry_and_kosaka_swan_average():
+    p = builtin_problem("bridge_symmetric", nelx=16, nely=8)
+    m = LevelModel(p, (16, 8))
+    assert m.copies == 2
+    xd = torch.rand(m.n_design, dtype=torch.float64)
+    x = m.full(xd).reshape(16, 8)
+    torch.testing.assert_close(x, x.flip(0))  # mirrored about the vertical mid-line
+    assert bool((x[:, -1] == 1).all())  # the passive deck
+    torch.testing.assert_close(m.design(m.full(xd)), xd)
+    # the gradient of f(full(x*)) / S is the average of the two copies' gradients
+    xg = xd.clone().requires_grad_(True)
+    C = m.compliance(m.full(xg), filtered=False)
+    (g_star,) = torch.autograd.grad(C / m.copies, xg)
+    xf = m.full(xd).clone().requires_grad_(True)
+    (g_full,) = torch.autograd.grad(m.compliance(xf, filtered=False), xf)
+    gf = g_full.reshape(16, 8)
+    avg = (0.5 * (gf + gf.flip(0))).reshape(-1)[m.design_cells]
+    torch.testing.assert_close(g_star, avg)
+
+
+def test_self_weight_loads_and_gradient():
+    p = builtin_problem("arch_selfweight", nelx=8, nely=4)
+    m = LevelModel(p, (8, 4))
+    x = torch.full((32,), 0.5, dtype=torch.float64)
+    F = m.forces(x).view(-1, 2)
+    # total weight = g * sum(x_e * area) = 1 * 0.5 * 32 (unit cells), all downwards
+    assert float(F[:, 1].sum()) == pytest.approx(-16.0)
+    assert float(F[:, 0].abs().sum()) == 0
+    xg = x.clone().requires_grad_(True)
+    f = lambda t: m.compliance(t, filtered=False)
+    assert torch.autograd.gradcheck(f, (xg,), eps=1e-6, atol=1e-6, rtol=1e-4)
+    # Pedersen below mu = 0.25: linear stiffness
+    assert float(m.stiffness(torch.tensor([0.1]))) == pytest.approx(0.1 * 0.25**2, rel=1e-6)
+
+
+@pytest.mark.parametrize(
+    "name", ["bridge", "bridge_symmetric", "shelf", "phone_stand", "arch_selfweight"]
+)
+def test_builtin_scenarios_discretize_on_every_level(name):
+    p = builtin_problem(name)
+    shapes = level_shapes(p.nelx, p.nely, 3, p.symmetry == "x")
+    for shape in shapes[:2]:  # the coarse levels: cheap, and the hardest for thin boxes
+        m = LevelModel(p, shape)
+        x = m.full(torch.full((m.n_design,), 0.5, dtype=torch.float64))
+        C = float(m.compliance(x, filtered=False))
+        assert np.isfinite(C) and C > 0
+        if p.passive_solid:
+            assert bool(m.passive_solid.any())

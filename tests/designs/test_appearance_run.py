@@ -1,0 +1,150 @@
+"""End-to-end checks of designs.appearance: the α sweep of paper 001 (Fig. 6), the result
+directory and its files, the CLI and the docs example."""
+
+import json
+import os
+import subprocess
+import sys
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from cli.main import main
+from designs.appearance import (
+    AppearanceSettings,
+    builtin_problem,
+    compliance_reference,
+    make_exemplar,
+    run,
+    save_result,
+)
+
+ROOT = Path(__file__).resolve().parents[2]
+# two levels of 8x4 and 16x8 cells, N = 5: the whole flow in seconds
+TINY = AppearanceSettings(delta=2, levels=2, iterations=(4, 2), copt_iterations=(10, 5))
+
+
+@pytest.mark.slow
+def test_alpha_sweep_respects_the_bound_and_trades_compliance_for_appearance():
+    """Paper Fig. 6: α = 1.0, 1.2, 1.5, 2.0 on one bridge. Every result satisfies
+    C <= α C_opt (1 + 1e-3), and the appearance energy decreases as α grows: strictly while the
+    compliance bound is active; once a run no longer uses its budget (C < 0.98 α C_opt, measured
+    here at α = 1.5: C/C_opt = 1.44), a larger α cannot help and the energy may only stay within
+    2 % (measured 586 -> 591). Measured energies: 1218, 679, 586, 591; C_opt shape 1543."""
+    problem = builtin_problem("bridge", nelx=48, nely=24)
+    exemplar = make_exemplar("cells", size=(64, 64), feature=10)
+    settings = AppearanceSettings(delta=2, iterations=(20, 10, 5), copt_iterations=(40, 20, 10))
+    ref = compliance_reference(problem, settings)
+    runs = []
+    for alpha in (1.0, 1.2, 1.5, 2.0):
+        res = run(problem, exemplar, replace(settings, alpha=alpha), reference=ref)
+        assert res.compliance <= alpha * res.c_opt * (1 + 1e-3), (alpha, res.compliance_ratio)
+        assert res.volume_fraction <= problem.vmax * (1 + 2e-3)
+        runs.append(res)
+    energies = [r.appearance_energy for r in runs]
+    for a, b in zip(runs, runs[1:], strict=False):
+        active = a.compliance >= 0.98 * a.c_max
+        if active:
+            assert b.appearance_energy < a.appearance_energy, energies
+        else:
+            assert b.appearance_energy <= 1.02 * a.appearance_energy, energies
+    assert energies[-1] < 0.7 * energies[0], energies
+    assert energies[1] < runs[0].appearance_energy_c_opt, energies
+
+
+@pytest.mark.slow
+def test_small_run_writes_result_directory_panel_and_cut_files(tmp_path):
+    problem = builtin_problem("bridge", nelx=16, nely=8)
+    exemplar = make_exemplar("cells", size=(24, 24), feature=6)
+    res = run(problem, exemplar, TINY)
+    assert res.compliance <= res.c_max * (1 + 1e-3)
+    assert res.density.shape == (16, 8) and res.matches.shape == (16, 8, 2)
+    assert len(res.history["appearance"]) == sum(res.iterations_per_level)
+    written = save_result(res, tmp_path / "r")
+    meta = json.loads((tmp_path / "r" / "result.json").read_text())
+    assert meta["design"] == "appearance" and meta["format_version"] == 1
+    for key in ("compliance", "c_opt", "c_max", "appearance_energy", "volume_fraction"):
+        assert key in meta["summary"]
+    npz = np.load(tmp_path / "r" / "result.npz")
+    assert npz["density"].shape == (16, 8) and npz["matches"].shape == (16, 8, 2)
+    assert (tmp_path / "r" / "panel.png").read_bytes()[:4] == b"\x89PNG"
+    assert written["shape.svg"]["contours"] >= 1
+    assert "<svg" in (tmp_path / "r" / "shape.svg").read_text()
+    assert (tmp_path / "r" / "shape.dxf").exists()
+
+
+def _cli(capsys, *args):
+    try:
+        code = main(["run", "appearance", *args])
+    except SystemExit as exc:
+        code = exc.code
+    out = capsys.readouterr()
+    return code, out.out, out.err
+
+
+FAST = ["--nelx", "16", "--nely", "8", "--delta", "2", "--levels", "2", "--iterations", "3", "2"]
+
+
+@pytest.mark.slow
+def test_cli_json(tmp_path, capsys):
+    code, out, err = _cli(
+        capsys, "--exemplar", "grid", "--exemplar-size", "24", *FAST,
+        "--out", str(tmp_path / "o"), "--json",
+    )  # fmt: skip
+    assert code == 0, err
+    d = json.loads(out)
+    keys = {
+        "compliance", "c_opt", "c_max", "alpha", "appearance_energy",
+        "appearance_energy_c_opt", "volume_fraction", "iterations_per_level", "time_s",
+    }  # fmt: skip
+    assert keys <= set(d)
+    assert d["c_max"] == pytest.approx(1.2 * d["c_opt"])
+    assert d["compliance"] <= d["c_max"] * (1 + 1e-3)
+
+
+def test_cli_errors(tmp_path, capsys):
+    out = ["--out", str(tmp_path / "o")]
+    code, _, err = _cli(capsys, "--exemplar", str(tmp_path / "nope.png"), *out)
+    assert code == 2 and "neither a built-in pattern" in err
+    bad = tmp_path / "bad.png"
+    bad.write_bytes(b"garbage")
+    code, _, err = _cli(capsys, "--exemplar", str(bad), *out)
+    assert code == 2 and "cannot read exemplar" in err
+    code, _, err = _cli(capsys, "--exemplar-size", "40", *out)  # 40/4 = 10 < 15 at level 0
+    assert code == 2 and "smaller than the 15x15 neighbourhood" in err
+    code, _, err = _cli(capsys, "--alpha", "0.8", *out)
+    assert code == 2 and "alpha must be >= 1" in err
+    code, _, err = _cli(capsys, "--vmin", "0.5", "--vmax", "0.3", *out)
+    assert code == 2 and "must not exceed" in err
+    cfg = tmp_path / "p.toml"
+    cfg.write_text("nelx = 32\nnely = 16\nloads = [[[[0, 1], [1, 1]], [0, -1]]]\n")
+    code, _, err = _cli(capsys, "--config", str(cfg), *out)
+    assert code == 2 and "no supports" in err
+
+
+@pytest.mark.slow
+def test_docs_example_runs_small(tmp_path):
+    env = dict(os.environ, TORCHFEM_EXAMPLE_SMALL="1")
+    script = ROOT / "docs" / "examples" / "appearance_bridge.py"
+    p = subprocess.run(
+        [sys.executable, str(script), "--out", str(tmp_path / "ex")],
+        env=env, cwd=ROOT, capture_output=True, text=True, timeout=600,
+    )  # fmt: skip
+    assert p.returncode == 0, p.stderr
+    assert (tmp_path / "ex" / "shape.svg").exists() and (tmp_path / "ex" / "panel.png").exists()
+
+
+@pytest.mark.slow
+def test_weighted_sum_example_runs_small(tmp_path):
+    """Paper Fig. 5 panel script: the blend A + λ C at several λ against the constrained form."""
+    env = dict(os.environ, TORCHFEM_EXAMPLE_SMALL="1")
+    script = ROOT / "docs" / "examples" / "appearance_weighted_sum.py"
+    out = tmp_path / "ws.png"
+    p = subprocess.run(
+        [sys.executable, str(script), "--out", str(out)],
+        env=env, cwd=ROOT, capture_output=True, text=True, timeout=900,
+    )  # fmt: skip
+    assert p.returncode == 0, p.stderr
+    assert out.read_bytes()[:4] == b"\x89PNG"

@@ -1,0 +1,167 @@
+"""Frequency tuning of 2.5D metallophone bars (Musialski et al. 2016, §6.1)."""
+
+import numpy as np
+import pytest
+import torch
+
+from designs.frequency.bar import ExtrudedBar
+from designs.frequency.harmonics import SoftClamp, cotangent_laplacian, manifold_harmonics
+from designs.frequency.outline import fish, rectangle_mesh, triangulate
+from designs.frequency.problem import FrequencyProblem, build_bar, frequency_properties, run
+from torchfem.errors import TorchFEMError
+from torchfem.materials import Isotropic
+
+ALU = Isotropic(69e9, 0.33, 2700.0)
+
+
+@pytest.fixture(autouse=True)
+def _one_thread():
+    """Small dense kernels: one thread avoids oversubscription on a shared machine."""
+    n = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(n)
+
+
+def test_uniform_bar_matches_beam_theory():
+    """Free-free bending of a uniform bar, L/h = 30: Euler–Bernoulli f_n = (β_n L)² c h /
+    (2π L² √12), β₁L = 4.7300, β₂L = 7.8532. Shear and rotary inertia (Timoshenko) lower the FE
+    values by ≈ ½ (β L)² (h/L)² (1 + E/κG)/12: 0.4 % for mode 1, 1.1 % for mode 2."""
+    L, b, h = 0.3, 0.03, 0.01
+    pts, tri = rectangle_mesh(L, b, 30, 2)
+    bar = ExtrudedBar(
+        pts, tri, ALU, thickness=h, bounds=(0.002, 0.012), n_harmonics=4, symmetric=True
+    )
+    m = bar.modes(torch.zeros(4), 8)
+    f = m.frequencies.numpy()[[i for i, k in enumerate(m.kind) if k == "vertical"]]
+    c = np.sqrt(69e9 / 2700) * h / np.sqrt(12)
+    eb = np.array([4.730041, 7.853205]) ** 2 / (2 * np.pi * L**2) * c
+    shear = 0.5 * np.array([4.730041, 7.853205]) ** 2 * (h / L) ** 2 * (1 + 2 * 1.33 / 0.85) / 12
+    rel = f[:2] / eb - 1
+    assert (rel < 0).all()
+    np.testing.assert_allclose(-rel, shear, rtol=0.35)
+
+
+def test_cotangent_laplacian_reproduces_linear_functions():
+    pts, tri = triangulate(fish(0.2), 0.02)
+    L, areas = cotangent_laplacian(pts, tri)
+    assert areas.sum() == pytest.approx(_area(pts, tri), rel=1e-12)
+    interior = np.setdiff1d(np.arange(len(pts)), _boundary_vertices(tri))
+    for f in (pts[:, 0], 2 * pts[:, 1] - pts[:, 0]):
+        assert np.abs((L @ f)[interior]).max() < 1e-12
+    G = manifold_harmonics(pts, tri, 6)
+    np.testing.assert_allclose(G[:, 0], 1.0, atol=1e-8)  # the constant comes first
+    gram = G.T @ (areas[:, None] * G)
+    assert np.abs(gram - np.diag(np.diag(gram))).max() < 1e-8 * np.abs(gram).max()
+
+
+def _area(pts, tri):
+    p = pts[tri]
+    u, v = p[:, 1] - p[:, 0], p[:, 2] - p[:, 0]
+    return 0.5 * np.abs(u[:, 0] * v[:, 1] - u[:, 1] * v[:, 0]).sum()
+
+
+def _boundary_vertices(tri):
+    e = np.sort(np.concatenate([tri[:, [0, 1]], tri[:, [1, 2]], tri[:, [2, 0]]]), axis=1)
+    u, c = np.unique(e, axis=0, return_counts=True)
+    return np.unique(u[c == 1])
+
+
+def test_soft_clamp_bounds_slope_and_inverse():
+    c = SoftClamp(0.002, 0.01)
+    y = c(torch.linspace(-1, 1, 101))
+    assert float(y.min()) > 0.002 and float(y.max()) < 0.01
+    t = torch.tensor(0.006, requires_grad=True)
+    (slope,) = torch.autograd.grad(c(t), t)
+    assert float(slope) == pytest.approx(1.0)
+    v = torch.tensor([0.0025, 0.006, 0.0099])
+    torch.testing.assert_close(c(c.inverse(v)), v)
+    with pytest.raises(TorchFEMError):
+        c.inverse(torch.tensor([0.02]))
+
+
+def test_frequency_gradient_matches_finite_differences():
+    """∂φ/∂α through assembly and the eigen-solve, against central differences."""
+    p = FrequencyProblem(
+        length=0.2, width=0.04, mesh_size=0.02, n_harmonics=3, targets=(600.0, 2000.0)
+    )
+    props = frequency_properties(p)
+    a = torch.tensor([3e-4, -2e-4, 1e-4], requires_grad=True)
+    phi = props(a)
+    J = torch.stack([torch.autograd.grad(phi[i], a, retain_graph=True)[0] for i in range(2)])
+    eps = 1e-6
+    for j in range(3):
+        e = torch.zeros(3)
+        e[j] = eps
+        fd = (props(a.detach() + e) - props(a.detach() - e)) / (2 * eps)
+        torch.testing.assert_close(J[:, j], fd, rtol=1e-5, atol=1e-6 * float(phi.abs().max()))
+
+
+def test_bar_tuned_to_a4_with_marimba_overtones():
+    """The built-in aluminium bar reaches A4 with overtones 1 : 4 : 10 (440, 1760, 4400 Hz) in
+    its first three vertical bending modes, every target within 0.5 %."""
+    p = FrequencyProblem(
+        shape="bar", targets=(440.0, 1760.0, 4400.0), mesh_size=0.012, n_harmonics=16, max_evals=80
+    )
+    r = run(p)
+    assert r.optimizer.converged, r.optimizer.reason
+    assert np.abs(r.rel_errors).max() < 0.005
+    assert r.thickness.min() > p.bounds[0] and r.thickness.max() < p.bounds[1]
+    assert all(r.kinds[i] == "vertical" for i in r.counted)
+    assert r.optimizer.n_full <= r.optimizer.outer_iterations + 1
+
+
+def test_locked_pair_reaches_one_frequency():
+    """A square-section bar has (nearly) repeated bending pairs, vertical and lateral; locking
+    the first pair tunes it as one tone: mean to the target, split to zero."""
+    p = FrequencyProblem(
+        shape="bar",
+        length=0.2,
+        width=0.01,
+        thickness=0.01,
+        bounds=(0.004, 0.016),
+        mesh_size=0.01,
+        n_harmonics=8,
+        modes="all",
+        targets=(1250.0, 1250.0),
+        lock=((0, 1),),
+        max_evals=40,
+    )
+    r = run(p)
+    assert r.optimizer.converged, r.optimizer.reason
+    f = r.achieved
+    assert abs(f.mean() - 1250) / 1250 < 1e-3
+    assert abs(f[1] - f[0]) / 1250 < 1e-3
+
+
+def test_clear_errors(tmp_path):
+    with pytest.raises(TorchFEMError, match="increasing"):
+        FrequencyProblem(targets=(440.0, 400.0))
+    with pytest.raises(FileNotFoundError):
+        FrequencyProblem(shape=str(tmp_path / "missing.csv"))
+    with pytest.raises(TorchFEMError, match="symmetric"):
+        build_bar(FrequencyProblem(shape="fish", modes="vertical", length=0.2))
+
+
+def test_polygon_file_outline(tmp_path):
+    """An outline from a CSV file (mm) is triangulated over exactly its area and meshed as a bar
+    whose modes count in order."""
+    from shapely.geometry import Polygon
+
+    from designs.frequency.outline import star
+
+    poly = star(80.0, 45.0, 5)  # mm
+    path = tmp_path / "star.csv"
+    path.write_text("\n".join(f"{x},{y}" for x, y in poly))
+    p = FrequencyProblem(
+        shape=str(path),
+        outline_scale=1e-3,
+        modes="all",
+        mesh_size=0.02,
+        n_harmonics=4,
+        targets=(1000.0,),
+    )
+    bar = build_bar(p)
+    assert _area(bar.points, bar.triangles) == pytest.approx(Polygon(poly * 1e-3).area, rel=1e-9)
+    m = bar.modes(torch.zeros(4), 3)
+    assert (np.diff(m.frequencies.numpy()) >= 0).all() and m.frequencies[0] > 0

@@ -1,0 +1,102 @@
+"""``torchfem run frequency`` and ``torchfem run mass``: JSON output, files, clear errors."""
+
+import json
+
+import numpy as np
+import pytest
+import torch
+import trimesh
+from scipy.io import wavfile
+
+from cli.main import main
+
+
+@pytest.fixture(autouse=True)
+def _one_thread():
+    n = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(n)
+
+
+def test_run_frequency_bar_json(tmp_path, capsys):
+    out = tmp_path / "bar"
+    code = main(
+        [
+            "run",
+            "frequency",
+            "--shape",
+            "bar",
+            "--targets",
+            "440,1760,4400",
+            "--mesh-size",
+            "0.012",
+            "--out",
+            str(out),
+            "--json",
+        ]
+    )
+    assert code == 0
+    rep = json.loads(capsys.readouterr().out)
+    assert rep["max_rel_error"] < 0.005 and rep["converged"]
+    assert rep["n_full_evaluations"] >= 1 and rep["n_subspace_evaluations"] >= 1
+    for name in (
+        "result.json",
+        "result.npz",
+        "bar.stl",
+        "spectrum.json",
+        "spectrum.png",
+        "sound.wav",
+    ):
+        assert (out / name).exists(), name
+    stl = trimesh.load_mesh(out / "bar.stl")
+    assert stl.is_watertight and stl.extents[0] == pytest.approx(240.0)  # mm
+    rate, pcm = wavfile.read(out / "sound.wav")
+    assert rate == 44100 and pcm.dtype == np.int16 and np.abs(pcm).max() > 10000
+    meta = json.loads((out / "result.json").read_text())
+    assert meta["format_version"] == 1 and meta["design"] == "frequency"
+
+
+def test_run_mass_stand_json(tmp_path, capsys):
+    out = tmp_path / "stand"
+    code = main(
+        [
+            "run",
+            "mass",
+            "--objective",
+            "stand",
+            "--shape",
+            "leaning",
+            "--full",
+            "--out",
+            str(out),
+            "--json",
+        ]
+    )
+    assert code == 0
+    rep = json.loads(capsys.readouterr().out)
+    assert rep["support_margin"] > 0
+    assert trimesh.load_mesh(out / "shape.stl").is_watertight
+
+
+@pytest.mark.parametrize(
+    "argv,message",
+    [
+        (["frequency", "--targets", "440,400"], "increasing"),
+        (["frequency", "--shape", "missing.csv"], "not found"),
+        (["frequency", "--targets", "440,abc"], "comma-separated"),
+        (["mass", "--objective", "stand", "--shape", "missing.stl"], "not found"),
+        (["mass", "--objective", "float", "--shape", "OPEN"], "watertight"),
+    ],
+)
+def test_clear_errors(tmp_path, capsys, argv, message):
+    if "OPEN" in argv:
+        box = trimesh.creation.box()
+        trimesh.Trimesh(box.vertices, box.faces[:-1], process=False).export(tmp_path / "o.stl")
+        argv = [str(tmp_path / "o.stl") if a == "OPEN" else a for a in argv]
+    argv = [str(tmp_path / a) if a.startswith("missing") else a for a in argv]
+    with pytest.raises(SystemExit) as exc:
+        main(["run", *argv, "--out", str(tmp_path / "x")])
+    assert exc.value.code == 2
+    err = capsys.readouterr().err
+    assert message in err and "Traceback" not in err

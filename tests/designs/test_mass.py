@@ -1,0 +1,96 @@
+"""Mass-property design of hollowed shapes (Musialski et al. 2016, §6.2)."""
+
+import numpy as np
+import pytest
+import torch
+import trimesh
+
+from designs.mass import (
+    MassProblem,
+    OffsetShell,
+    egg,
+    leaning_shape,
+    run,
+    support_margin,
+    support_polygon,
+)
+from torchfem.errors import TorchFEMError
+
+
+@pytest.fixture(autouse=True)
+def _one_thread():
+    n = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(n)
+
+
+def test_hollow_mass_properties_match_trimesh():
+    """Outer minus inner solid, by the divergence theorem, against trimesh's mass properties of
+    the two surfaces."""
+    shell = OffsetShell(egg(subdivisions=2), n_harmonics=8)
+    a = 0.3 * torch.randn(8)
+    mp = shell.mass_properties(a)
+    outer = trimesh.Trimesh(shell.outer.numpy(), shell.faces.numpy(), process=False)
+    inner = trimesh.Trimesh(shell.inner(a).detach().numpy(), shell.faces.numpy(), process=False)
+    assert inner.is_watertight and inner.volume > 0
+    vol = outer.volume - inner.volume
+    com = (outer.center_mass * outer.volume - inner.center_mass * inner.volume) / vol
+    assert float(mp["volume"]) == pytest.approx(vol, rel=1e-12)
+    np.testing.assert_allclose(mp["center"].detach().numpy(), com, atol=1e-10 * shell.size)
+
+
+def test_mass_property_gradient():
+    shell = OffsetShell(egg(subdivisions=1), n_harmonics=4)
+    f = lambda a: torch.cat(
+        [shell.mass_properties(a)["center"], shell.mass_properties(a)["volume"][None]]
+    )
+    torch.autograd.gradcheck(f, (0.2 * torch.randn(4, requires_grad=True),))
+
+
+def test_leaning_shape_made_to_stand():
+    """Solid, the leaning egg's centre of mass projects outside its base; hollowed, it projects
+    inside with a margin of at least a fifth of the base radius (9 mm) and lower."""
+    mesh = leaning_shape(lean=0.5)
+    poly = support_polygon(np.asarray(mesh.vertices), 0.06)
+    assert support_margin(mesh.center_mass[:2], poly) < -4.0  # topples
+    r = run(MassProblem("stand", n_harmonics=72, subspace=False), mesh)
+    s = r.summary()
+    assert s["support_margin"] > 1.8
+    assert s["height_of_center"] < mesh.center_mass[2]
+    assert r.wall.min() >= r.shell.clamp.lower.min() - 1e-12
+    assert r.shell.folded_faces(r.alpha) == 0  # the inner surface stays a valid offset
+    sub = run(MassProblem("stand", n_harmonics=72, subspace=True, max_evals=120), mesh)
+    assert sub.summary()["support_margin"] > 1.8
+
+
+def test_egg_floats_upright():
+    """A 100 mm PLA (1240 kg/m³) egg in water: neutral buoyancy, centre of mass under the centre of
+    buoyancy and at least the 2 mm margin below it."""
+    r = run(MassProblem("float", density=1240.0, fluid_density=1000.0, margin=2.0), egg())
+    s = r.summary()
+    assert r.optimizer.converged
+    assert abs(s["buoyancy_rel_error"]) < 1e-6
+    assert s["xy_offset_to_buoyancy"] < 1e-6
+    assert s["buoyancy_above_mass"] >= 2.0 - 1e-3
+    assert r.shell.folded_faces(r.alpha) == 0
+
+
+def test_spin_objective_improves():
+    mesh = leaning_shape(height=30.0, radius=25.0, lean=0.1, subdivisions=2)
+    r = run(MassProblem("spin", n_harmonics=16, subspace=False, max_evals=60), mesh)
+    s = r.summary()
+    phi0 = np.asarray(s["initial"]["properties"])
+    assert r.optimizer.objective < r.optimizer.history["objective"][0]
+    assert s["axis_offset"] < np.hypot(phi0[0], phi0[1])
+
+
+def test_clear_errors(tmp_path):
+    box = trimesh.creation.box()
+    open_box = trimesh.Trimesh(box.vertices, box.faces[:-1], process=False)
+    with pytest.raises(TorchFEMError, match="watertight"):
+        OffsetShell(open_box)
+    with pytest.raises(FileNotFoundError):
+        OffsetShell(tmp_path / "missing.stl")
+    with pytest.raises(TorchFEMError, match="objective"):
+        MassProblem("juggle")

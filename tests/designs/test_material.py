@@ -1,0 +1,411 @@
+"""Material design from force–displacement pairs (Li & Zheng 2022): problem validation, the
+fidelity's adjoint, ADMM pieces, quantization, the paper's bar experiments, CLI and output."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from itertools import product
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+
+from designs.material import (
+    Fidelity,
+    LoadCase,
+    Problem,
+    Settings,
+    bar_ground_truth,
+    bar_problem,
+    displacement_errors,
+    distinct_values,
+    face_adjacency,
+    figure_problem,
+    hard_threshold,
+    load_problem,
+    modulus_error,
+    quantize,
+    regions,
+    run,
+    write_result,
+)
+from designs.material.solver import NAME as REUSE
+from designs.material.solver import factorization_count
+from torchfem import Grid, Mesh
+from torchfem.errors import TorchFEMError
+
+ROOT = Path(__file__).resolve().parents[2]
+PAPER_EPS_U = {0: 0.0248, 1: 0.0061, 2: 0.0053}  # Li & Zheng 2022, Table 1 (bar)
+
+
+def tiny_problem(**kw) -> Problem:
+    """A 3 × 1 × 1 cantilever with a two-material ground truth and synthetic targets."""
+    grid = Grid((3, 1, 1), cell_size=1.0)
+    end = grid.select_nodes(lambda x: x[:, 0] > 3 - 1e-9)
+    force = torch.tensor([[0.0, 0.0, -1.0]]).expand(len(end), 3).clone()
+    fields = dict(
+        mesh=grid,
+        fixed=grid.select_nodes(lambda x: x[:, 0] < 1e-9),
+        load_cases=(LoadCase(end, force, end),),
+        E_min=0.1,
+        E_max=10.0,
+        E_ref=1.0,
+        grid=grid,
+        grid_cells=torch.arange(3),
+    )
+    fields.update(kw)
+    return Problem(**fields).with_synthetic_targets(torch.tensor([2.0, 1.0, 1.0]))
+
+
+# ---------------------------------------------------------------------------- adjacency, regions
+def test_face_adjacency_matches_brute_force():
+    grid = Grid((2, 3, 4))
+    pairs = face_adjacency(grid)
+    # closed form for a structured grid: (nx-1) ny nz + nx (ny-1) nz + nx ny (nz-1)
+    assert len(pairs) == 1 * 3 * 4 + 2 * 2 * 4 + 2 * 3 * 3
+    cells = [set(c) for c in grid.cells.tolist()]
+    brute = {(i, j) for i, j in product(range(len(cells)), repeat=2) if i < j}
+    brute = {(i, j) for i, j in brute if len(cells[i] & cells[j]) == 4}
+    assert {tuple(p) for p in pairs.tolist()} == brute
+
+
+def test_regions_and_distinct_values():
+    grid = Grid((5, 1, 1))
+    pairs = face_adjacency(grid)
+    E = torch.tensor([1.0, 1.0, 2.0, 2.0, 1.0])
+    n, labels = regions(E, pairs, tol=1e-6)
+    assert n == 3  # the last cell has the first region's value but is not connected to it
+    assert labels[0] == labels[1] != labels[2] == labels[3] != labels[4]
+    assert distinct_values(E, 1e-6) == 2
+    assert regions(E + torch.tensor([0, 1e-4, 0, 0, 0]), pairs, tol=1e-3)[0] == 3
+    assert regions(E, pairs, tol=1.5)[0] == 1
+
+
+def test_quantize_palette_snap_of_ground_truth_has_zero_error():
+    p = tiny_problem()
+    fid = Fidelity(p)
+    E = torch.tensor([2.05, 0.97, 1.02])
+    q = quantize(E, face_adjacency(p.mesh), tol=0.1, palette=[1.0, 2.0, 5.0], fidelity=fid)
+    assert q.n_regions == 2 and q.n_values == 2
+    assert q.E_snapped.tolist() == [2.0, 1.0, 1.0]
+    assert max(q.eps_u_snapped) < 1e-10
+
+
+# ---------------------------------------------------------------------------- fidelity
+def test_fidelity_gradcheck():
+    p = tiny_problem()
+    fid = Fidelity(p)
+    x = torch.tensor([1.3, 0.8, 1.7], requires_grad=True)
+    assert torch.autograd.gradcheck(fid, (x,), eps=1e-6, atol=1e-8, rtol=1e-5)
+
+
+def test_fidelity_is_zero_at_ground_truth_and_best_uniform_is_exact():
+    p = tiny_problem()
+    fid = Fidelity(p)
+    assert float(fid(torch.tensor([2.0, 1.0, 1.0]))) < 1e-25
+    # homogeneous truth: the closed-form uniform fit recovers it exactly
+    q = p.with_synthetic_targets(torch.full((3,), 3.7))
+    assert Fidelity(q).best_uniform() == pytest.approx(3.7, rel=1e-12)
+
+
+def test_reuse_backend_matches_pardiso_and_recovers_a_stale_factor():
+    from torchfem.linalg import factorize
+
+    p = tiny_problem()
+    asm = Fidelity(p).model.assembler
+    Ke = Fidelity(p).model.element_stiffness()
+    v1, v2 = asm.values(Ke), asm.values(Ke * torch.tensor([1.0, 2.0, 3.0])[:, None, None])
+    b = torch.rand(asm.n_free, 2)
+    before = factorization_count(asm.pattern)
+    s1 = factorize(asm.pattern, v1, REUSE)
+    s2 = factorize(asm.pattern, v2, REUSE)  # replaces s1's numeric factor
+    ref1, ref2 = factorize(asm.pattern, v1, "splu"), factorize(asm.pattern, v2, "splu")
+    torch.testing.assert_close(s2.solve(b), ref2.solve(b))
+    torch.testing.assert_close(s1.solve(b), ref1.solve(b))  # refactors transparently
+    assert factorization_count(asm.pattern) == before + 3
+
+
+# ---------------------------------------------------------------------------- ADMM pieces
+def test_hard_threshold_minimizes_eq12_pointwise():
+    rng = np.random.default_rng(0)
+    mu, r_p = 0.3, 2.0
+    d, lam = rng.normal(size=200), rng.normal(size=200)
+    P = hard_threshold(d + lam / r_p, mu, r_p)
+
+    def g(P):
+        return mu * (P != 0) + 0.5 * r_p * (d - P) ** 2 + lam * (d - P)
+
+    # the minimizer over P != 0 is d + lam / r_p; compare with P = 0
+    best = np.minimum(g(np.zeros_like(d)), g(d + lam / r_p))
+    np.testing.assert_allclose(g(P), best)
+
+
+# ---------------------------------------------------------------------------- validation
+def _bar_like(**kw):
+    grid = Grid((2, 1, 1))
+    end = torch.tensor([9, 10, 11])
+    fields = dict(
+        mesh=grid,
+        fixed=torch.tensor([0, 1, 2, 3]),
+        load_cases=(LoadCase(end, torch.ones(3, 3), end, torch.ones(3, 3)),),
+    )
+    fields.update(kw)
+    return Problem(**fields)
+
+
+@pytest.mark.parametrize(
+    "kw, message",
+    [
+        (dict(fixed=torch.tensor([0, 99])), "vertex index 99 out of range"),
+        (
+            dict(
+                load_cases=(
+                    LoadCase(
+                        torch.tensor([9]), torch.zeros(1, 3), torch.tensor([9]), torch.ones(1, 3)
+                    ),
+                )
+            ),
+            "targets without forces",
+        ),
+        (dict(mesh=Grid((2, 1))), "all-hexahedron"),
+        (dict(E_min=1e8, E_max=1e7), "E_min must be below E_max"),
+        (dict(fixed=torch.tensor([], dtype=torch.long)), "no fixed vertices"),
+    ],
+)
+def test_problem_errors(kw, message):
+    with pytest.raises(TorchFEMError, match=message):
+        _bar_like(**kw)
+
+
+def test_underconstrained_fixing_is_reported():
+    from torchfem.errors import UnderConstrainedError
+
+    with pytest.raises(UnderConstrainedError):
+        run(_bar_like(fixed=torch.tensor([0])), Settings(max_iterations=1))
+
+
+# ---------------------------------------------------------------------------- metrics
+def test_metrics_closed_forms():
+    t = [torch.tensor([[3.0, 4.0, 0.0], [1.0, 0.0, 0.0]])]
+    s = [torch.tensor([[3.0, 4.0, 0.5], [1.0, 0.0, 0.02]])]
+    assert displacement_errors(s, t) == [pytest.approx(0.1)]
+    assert modulus_error(torch.tensor([1.0, 3.0]), torch.tensor([2.0, 2.0])) == pytest.approx(0.5)
+
+
+# ---------------------------------------------------------------------------- the paper's bar
+def test_bar_geometry_and_ground_truth():
+    p = bar_problem(2)
+    assert (p.mesh.n_nodes, p.mesh.n_cells) == (825, 512)
+    assert p.mesh.size == pytest.approx((0.5, 0.05, 0.05))
+    assert len(p.fixed) == 25 and len(p.load_cases[0].target_vertices) == 75
+    E = bar_ground_truth(p.mesh).reshape(32, 4, 4)[:, 0, 0]
+    assert float(E[0]) == pytest.approx(6e7 - 4e7 / 32)  # linear: 6e7 at 0, 2e7 at 0.25 m
+    assert float(E[-1]) == pytest.approx(0.5e7 + 1.5e7 / 32)
+
+
+@pytest.mark.parametrize("extra", [0, 1, 2])
+def test_bar_reaches_paper_eps_u_with_reduced_iterations(extra):
+    r = run(
+        bar_problem(extra), Settings(max_iterations=10, inner_iterations=10, refit_iterations=100)
+    )
+    assert r.eps_u_max <= PAPER_EPS_U[extra]
+    assert r.eps_E is not None and np.isfinite(r.eps_E)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("extra", [0, 1, 2])
+def test_bar_full_settings(extra):
+    r = run(bar_problem(extra))
+    assert r.eps_u_max <= PAPER_EPS_U[extra]
+    assert r.n_regions < 512
+
+
+def test_l0_gives_fewer_regions_than_l2_on_three_materials():
+    p0 = figure_problem(20, mu=1e-6, r_p=1e-5)
+    p2 = figure_problem(20, regularization="l2", mu=1e-6)
+    r0 = run(p0, Settings(max_iterations=8, inner_iterations=10, refit_iterations=50))
+    r2 = run(p2, Settings(l2_iterations=80))
+    assert r0.n_regions < r2.n_regions
+    assert r0.eps_u_max < 0.05
+
+
+# ---------------------------------------------------------------------------- TOML, CLI, output
+TOML = """
+name = "tiny"
+[mesh]
+grid = {{ shape = [4, 1, 1], cell_size = 1.0 }}
+unit = "m"
+[material]
+nu = 0.3
+E_min = 0.1
+E_max = 10.0
+E_ref = 1.0
+[regularization]
+type = "l0"
+mu = 1e-4
+r_p = 1e-3
+[fixed]
+vertices = {{ box = [[0, 0, 0], [0, 1, 1]] }}
+[[load_cases]]
+force_vertices = {force_vertices}
+force = [0.0, 0.0, -1.0]
+target_vertices = {{ box = [[4, 0, 0], [4, 1, 1]] }}
+[ground_truth]
+E = [3.0, 3.0, 1.0, 1.0]
+"""
+
+
+def test_toml_problem(tmp_path):
+    path = tmp_path / "tiny.toml"
+    path.write_text(TOML.format(force_vertices="{ box = [[4, 0, 0], [4, 1, 1]] }"))
+    p = load_problem(path)
+    assert p.mesh.n_cells == 4 and len(p.fixed) == 4 and p.length_unit == "m"
+    assert p.load_cases[0].targets.shape == (4, 3)
+    assert load_problem(path, mu=0.5).mu == 0.5
+    path.write_text(TOML.format(force_vertices="[17, 18, 19, 400]"))
+    with pytest.raises(TorchFEMError, match="out of range"):
+        load_problem(path)
+
+
+def _cli_inprocess(capsys, *args):
+    """Run ``torchfem run material ARGS`` in this process: (exit code, stderr)."""
+    from cli.main import main
+
+    try:
+        code = main(["run", "material", *args])
+    except SystemExit as exc:
+        code = exc.code
+    return code, capsys.readouterr().err
+
+
+def _cli(*args):
+    return subprocess.run(
+        [sys.executable, "-m", "cli.main", "run", "material", *args],
+        capture_output=True,
+        text=True,
+        cwd=ROOT,
+        timeout=300,
+    )
+
+
+def test_cli_bar_json_and_result_directory(tmp_path):
+    from fabrication import read_result
+
+    out = tmp_path / "bar"
+    proc = _cli(
+        "--problem",
+        "bar",
+        "--max-iterations",
+        "2",
+        "--inner-iterations",
+        "5",
+        "--out",
+        str(out),
+        "--json",
+        "--palette",
+        "5e6",
+        "2e7",
+        "6e7",
+    )
+    assert proc.returncode == 0, proc.stderr
+    report = json.loads(proc.stdout)
+    assert {"eps_u", "eps_E", "n_regions", "iterations", "time_s"} <= set(report)
+    data = read_result(out)
+    assert data.design == "material" and data.grid_shape == (32, 4, 4)
+    assert data.arrays["youngs_modulus"].shape == (512,)
+    assert data.anchors[0].all() and data.anchors[-1].all() and not data.anchors[10].any()
+    assert (out / "material.vtu").exists()
+    assert report["eps_u_snapped"] >= 0
+
+
+@pytest.mark.parametrize(
+    "edit, message",
+    [
+        ("vertices = [0, 1, 2, 3, 999]", "out of range"),
+        ("E_min = 20.0", "E_min must be below E_max"),
+        ("force = [0.0, 0.0, 0.0]", "targets without forces"),
+        ("vertices = []", "no fixed vertices"),
+    ],
+)
+def test_cli_errors(tmp_path, capsys, edit, message):
+    text = TOML.format(force_vertices="{ box = [[4, 0, 0], [4, 1, 1]] }")
+    key = edit.split(" = ")[0]
+    lines = text.splitlines()
+    idx = next(i for i, line in enumerate(lines) if line.startswith(key + " ="))
+    lines[idx] = edit
+    path = tmp_path / "bad.toml"
+    path.write_text("\n".join(lines))
+    code, err = _cli_inprocess(capsys, "--config", str(path), "--out", str(tmp_path / "o"))
+    assert code == 2
+    assert message in err and err.count("\n") == 1
+
+
+def test_cli_rejects_non_hex_mesh(tmp_path, capsys):
+    import meshio
+
+    pts = np.array([[0, 0, 0], [1, 0, 0], [0, 1, 0], [0, 0, 1.0]])
+    meshio.write(tmp_path / "tet.vtu", meshio.Mesh(pts, [("tetra", np.array([[0, 1, 2, 3]]))]))
+    text = TOML.format(force_vertices="[1]").replace(
+        "grid = { shape = [4, 1, 1], cell_size = 1.0 }", 'file = "tet.vtu"'
+    )
+    text = text.replace("{ box = [[0, 0, 0], [0, 1, 1]] }", "[0]").replace(
+        "{ box = [[4, 0, 0], [4, 1, 1]] }", "[1]"
+    )
+    (tmp_path / "tet.toml").write_text(text)
+    code, err = _cli_inprocess(capsys, "--config", str(tmp_path / "tet.toml"), "--out", "o")
+    assert code == 2
+    assert "hexahedron" in err and err.count("\n") == 1
+
+
+def test_region_stls(tmp_path):
+    import trimesh
+
+    p = tiny_problem()
+    r = run(p, Settings(max_iterations=2, inner_iterations=5))
+    paths = write_result(tmp_path / "r", r, stl=True)
+    stls = sorted(paths.glob("region_*.stl"))
+    assert len(stls) == r.n_regions
+    vol = sum(trimesh.load(s).volume for s in stls)
+    assert vol == pytest.approx(3.0, rel=1e-6)  # three unit cubes (length unit "model")
+
+
+def test_mesh_from_file_roundtrip(tmp_path):
+    from torchfem.io import write_mesh
+
+    grid = Grid((3, 1, 1))
+    write_mesh(tmp_path / "bar.vtu", Mesh(grid.nodes, grid.cells, "hexahedron"))
+    text = (
+        TOML.format(force_vertices="{ box = [[3, 0, 0], [3, 1, 1]] }")
+        .replace("grid = { shape = [4, 1, 1], cell_size = 1.0 }", 'file = "bar.vtu"')
+        .replace("[4, 0, 0], [4, 1, 1]", "[3, 0, 0], [3, 1, 1]")
+        .replace("E = [3.0, 3.0, 1.0, 1.0]", "E = [3.0, 1.0, 1.0]")
+    )
+    (tmp_path / "f.toml").write_text(text)
+    p = load_problem(tmp_path / "f.toml")
+    assert p.grid is None and p.mesh.n_cells == 3
+    r = run(p, Settings(max_iterations=2, inner_iterations=5))
+    from fabrication import read_result
+
+    data = read_result(write_result(tmp_path / "res", r))
+    assert data.grid_shape == (1, 1, 1) and data.cells.shape == (3, 8)
+
+
+def test_example_runs_small(tmp_path):
+    import os
+
+    env = dict(os.environ, TORCHFEM_EXAMPLE_SMALL="1", TORCHFEM_EXAMPLE_OUT=str(tmp_path))
+    proc = subprocess.run(
+        [sys.executable, str(ROOT / "docs/examples/material_l0_vs_l2.py")],
+        capture_output=True,
+        text=True,
+        cwd=ROOT,
+        env=env,
+        timeout=600,
+    )
+    assert proc.returncode == 0, proc.stderr
+    assert "L0: eps_u" in proc.stdout and "mu/r_p = 1:" in proc.stdout
+    assert (tmp_path / "material_l0_vs_l2.png").stat().st_size > 10_000
+    assert (tmp_path / "material_tradeoff.png").exists()

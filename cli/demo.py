@@ -1,4 +1,10 @@
-"""``torchfem demo``: a default design end to end, files under ``--out``."""
+"""``torchfem demo``: a default design end to end, files under ``--out``.
+
+Steps: (1) optimize the top88 MBB beam (60 × 20, OC, sensitivity filter) and write its result
+directory and convergence plot under ``OUT/mbb``; (2) export it as a laser-cut part (SVG, DXF,
+the extruded 3 mm plate as STL, and a PNG preview of the cut paths), exactly as
+``torchfem export`` does; (3) write a summary.
+"""
 
 from __future__ import annotations
 
@@ -17,31 +23,48 @@ def register(sub):
 
 
 def run(args) -> int:
-
-    from torchfem import Elasticity, Grid, Isotropic
-    from torchfem.io import write_mesh
+    from designs.compliance import mbb
+    from designs.compliance import run as optimize
 
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     t0 = time.perf_counter()
-    grid = Grid((40, 10, 10), cell_size=0.1)
-    model = Elasticity(grid, Isotropic(E=1000.0, nu=0.3))
-    model.fix(where=lambda x: x[:, 0] < 1e-9)
-    model.add_traction(grid.select_faces(lambda x: x[:, 0] > 4 - 1e-9), [0.0, -1.0, 0.0])
-    sol = model.solve()
-    vm = sol.von_mises()[0, :, 0]
-    path = write_mesh(
-        out / "cantilever.vtu", grid, point_data={"u": sol.u[0]}, cell_data={"von_mises": vm}
+    # step 1: the design
+    result = optimize(mbb(60, 20), out=out / "mbb", progress=not args.json)
+    files = [str(result.path / name) for name in ("result.json", "result.npz", "convergence.png")]
+    # step 2: the files a laser cutter and a printer read, through the export command's code
+    from .export import export_result, print_report
+    from .main import build_parser
+
+    exports = export_result(
+        build_parser().parse_args(
+            [
+                "export",
+                str(result.path),
+                "--cell-size-mm",
+                "2",
+                "--thickness-mm",
+                "3",
+                *(
+                    arg
+                    for ext in ("svg", "dxf", "stl", "png")
+                    for arg in (f"--{ext}", str(out / f"mbb.{ext}"))
+                ),
+            ]
+        )
     )
+    files += [f["path"] for f in exports["files"]]
     summary = {
-        "problem": "cantilever 40x10x10 H8",
-        "dofs": grid.n_dofs,
-        "compliance": float(sol.compliance()),
-        "max_deflection": float(sol.u[0, :, 1].abs().max()),
-        "max_von_mises": float(vm.max()),
+        "problem": "MBB beam 60x20 (top88 settings)",
+        "iterations": result.summary["iterations"],
+        "compliance": result.summary["compliance"],
+        "volume_fraction": result.summary["volume_fraction"],
+        "result": str(result.path),
+        "files": files,
         "time_s": time.perf_counter() - t0,
-        "files": [str(path)],
     }
     (out / "summary.json").write_text(json.dumps(summary, indent=2))
+    if not args.json:
+        print_report(exports)
     emit(summary, args.json, title="torchfem demo")
     return 0

@@ -11,8 +11,14 @@ import argparse
 import importlib
 import sys
 
-COMMANDS = ("cli.info", "cli.verify", "cli.demo")
-RUNNERS: tuple[str, ...] = ()
+COMMANDS = ("cli.info", "cli.verify", "cli.demo", "cli.export", "cli.render")
+RUNNERS: tuple[str, ...] = (
+    "cli.run_material",
+    "cli.run_compliance",
+    "cli.run_frequency",
+    "cli.run_mass",
+    "cli.run_appearance",
+)
 
 
 def _import_all(names):

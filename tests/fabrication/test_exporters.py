@@ -1,0 +1,120 @@
+"""Mesh and CAD writers: STL, 3MF, VTU, STEP of plates and printed meshes; atomic writes."""
+
+import os
+import zipfile
+
+import meshio
+import numpy as np
+import pytest
+import trimesh
+from fab_fields import annulus, sphere
+
+from fabrication import cut_paths, export, exporter_for, exporters, print_mesh
+from fabrication._files import atomic_path
+from torchfem.errors import TorchFEMError
+
+
+@pytest.fixture(scope="module")
+def plate_cut():
+    return cut_paths(annulus(), cell_size_mm=1.0, kerf_mm=0.1)
+
+
+def test_registry_is_keyed_by_suffix():
+    assert {".svg", ".dxf", ".stl", ".3mf", ".step", ".stp", ".vtu", ".png"} <= set(exporters())
+    assert exporter_for("A.STL") is exporters()[".stl"]
+    with pytest.raises(TorchFEMError, match="no writer"):
+        exporter_for("part.xyz")
+
+
+def test_plate_stl_is_watertight_with_area_times_thickness(plate_cut, tmp_path):
+    rep = export(plate_cut, tmp_path / "p.stl", thickness_mm=3.0)
+    assert rep["watertight"] and rep["winding_consistent"]
+    raw = (tmp_path / "p.stl").read_bytes()
+    assert not raw.startswith(b"solid")  # binary STL
+    assert len(raw) == 84 + 50 * rep["triangles"]
+    mesh = trimesh.load(tmp_path / "p.stl")
+    assert mesh.is_watertight
+    assert mesh.volume == pytest.approx(plate_cut.area_mm2 * 3.0, rel=1e-6)
+
+
+def test_plate_step_reimports_with_expected_volume(plate_cut, tmp_path):
+    cq = pytest.importorskip("cadquery")
+    rep = export(plate_cut, tmp_path / "p.step", thickness_mm=2.0)
+    shape = cq.importers.importStep(str(tmp_path / "p.step")).val()
+    assert shape.Volume() == pytest.approx(plate_cut.area_mm2 * 2.0, rel=1e-6)
+    assert rep["volume"] == pytest.approx(shape.Volume(), rel=1e-9)
+    bb = shape.BoundingBox()
+    assert bb.zlen == pytest.approx(2.0)
+
+
+def test_3mf_has_units_and_vtu_reads_back(plate_cut, tmp_path):
+    export(plate_cut, tmp_path / "p.3mf")
+    with zipfile.ZipFile(tmp_path / "p.3mf") as z:
+        model = z.read("3D/3dmodel.model").decode()
+    assert 'unit="millimeter"' in model
+    loaded = trimesh.load(tmp_path / "p.3mf", force="mesh")
+    assert loaded.volume == pytest.approx(plate_cut.area_mm2 * 3.0, rel=1e-6)
+    rep = export(plate_cut, tmp_path / "p.vtu")
+    m = meshio.read(tmp_path / "p.vtu")
+    assert len(m.cells_dict["triangle"]) == rep["triangles"]
+
+
+def test_sphere_stl_volume_and_step_of_mesh(tmp_path):
+    d = sphere(20, 8.0)
+    pm = print_mesh(d, cell_size_mm=0.5, decimate_mm=0.02)
+    rep = export(pm.mesh, tmp_path / "s.stl")
+    mesh = trimesh.load(tmp_path / "s.stl")
+    assert mesh.is_watertight and mesh.is_winding_consistent
+    assert mesh.volume == pytest.approx(pm.voxel_volume_mm3, rel=0.02)
+    assert rep["volume"] == pytest.approx(mesh.volume, rel=1e-5)
+    cq = pytest.importorskip("cadquery")
+    export(pm.mesh, tmp_path / "s.step")
+    shape = cq.importers.importStep(str(tmp_path / "s.step")).val()
+    assert shape.Volume() == pytest.approx(pm.mesh.volume, rel=1e-4)
+
+
+def test_cut_paths_refuse_3d_only_and_mesh_refuses_2d_formats(tmp_path):
+    pm = print_mesh(sphere(12, 4.0))
+    with pytest.raises(TorchFEMError, match="2D cut paths"):
+        export(pm.mesh, tmp_path / "s.svg")
+
+
+def test_atomic_write_leaves_nothing_on_failure(tmp_path):
+    target = tmp_path / "x.stl"
+    target.write_bytes(b"old")
+    with pytest.raises(RuntimeError), atomic_path(target) as tmp:
+        tmp.write_bytes(b"half")
+        raise RuntimeError("crash")
+    assert target.read_bytes() == b"old"
+    assert sorted(os.listdir(tmp_path)) == ["x.stl"]
+
+
+def test_unwritable_path_is_a_clear_error(plate_cut, tmp_path):
+    with pytest.raises(TorchFEMError, match="does not exist"):
+        export(plate_cut, tmp_path / "missing" / "a.svg")
+    with pytest.raises(TorchFEMError, match="directory"):
+        (tmp_path / "d.svg").mkdir()
+        export(plate_cut, tmp_path / "d.svg")  # a folder, not a file
+    (tmp_path / "ro").mkdir()
+    os.chmod(tmp_path / "ro", 0o500)
+    try:
+        if os.access(tmp_path / "ro", os.W_OK):  # root ignores permissions
+            pytest.skip("running as root: permissions are not enforced")
+        with pytest.raises(TorchFEMError, match="not writable"):
+            export(plate_cut, tmp_path / "ro" / "a.svg")
+    finally:
+        os.chmod(tmp_path / "ro", 0o700)
+
+
+def test_png_previews(plate_cut, tmp_path):
+    export(plate_cut, tmp_path / "cut.png")
+    img = trimesh.util.wrap_as_stream((tmp_path / "cut.png").read_bytes())
+    assert img.read(8) == b"\x89PNG\r\n\x1a\n"
+    pytest.importorskip("pyvista")
+    pm = print_mesh(sphere(12, 4.0))
+    export(pm.mesh, tmp_path / "mesh.png")
+    import matplotlib.image
+
+    pic = matplotlib.image.imread(tmp_path / "mesh.png")
+    assert pic.shape[:2] == (600, 800)
+    assert np.ptp(pic[..., :3]) > 0.2  # something was drawn on the white background

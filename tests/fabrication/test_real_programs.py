@@ -1,0 +1,70 @@
+"""Real programs read the files: Inkscape (SVG size in mm), PrusaSlicer (slices the STL),
+OpenSCAD (imports the DXF). Each test skips with the reason when its program is absent;
+``.ci/run`` installs all three from Debian so CI runs them."""
+
+import shutil
+import subprocess
+
+import pytest
+from fab_fields import annulus
+
+from fabrication import cut_paths, export
+
+pytestmark = pytest.mark.slow
+
+
+def _need(program):
+    path = shutil.which(program)
+    if path is None:
+        pytest.skip(f"{program} is not installed (apt-get install {program})")
+    return path
+
+
+@pytest.fixture(scope="module")
+def cut():
+    return cut_paths(annulus(), cell_size_mm=1.5, kerf_mm=0.2)
+
+
+def _run(cmd, cwd, timeout=240):
+    env = {"HOME": str(cwd), "PATH": "/usr/bin:/bin", "QT_QPA_PLATFORM": "offscreen"}
+    return subprocess.run(cmd, cwd=cwd, capture_output=True, text=True, timeout=timeout, env=env)
+
+
+def test_inkscape_reports_the_size_in_mm(cut, tmp_path):
+    inkscape = _need("inkscape")
+    export(cut, tmp_path / "a.svg")
+    out = _run([inkscape, "--query-id=part0", "--query-width", "--query-height", "a.svg"], tmp_path)
+    assert out.returncode == 0, out.stderr
+    w_px, h_px = (float(v) for v in out.stdout.split())
+    minx, miny, maxx, maxy = cut.polygons.bounds
+    stroke = 0.01  # the visual bounding box includes the hairline stroke
+    # Inkscape answers in CSS px (96 per inch)
+    assert w_px * 25.4 / 96 == pytest.approx(maxx - minx + stroke, abs=1e-3)
+    assert h_px * 25.4 / 96 == pytest.approx(maxy - miny + stroke, abs=1e-3)
+
+
+def test_prusaslicer_slices_the_stl(cut, tmp_path):
+    slicer = _need("prusa-slicer")
+    export(cut, tmp_path / "a.stl", thickness_mm=2.0)
+    out = _run([slicer, "--export-gcode", "-o", "a.gcode", "a.stl"], tmp_path)
+    assert out.returncode == 0, out.stdout + out.stderr
+    gcode = (tmp_path / "a.gcode").read_text()
+    assert gcode.count("\nG1 ") > 100
+    # layers up to the plate's thickness (to within one layer height)
+    import re
+
+    top = max(float(z) for z in re.findall(r"^;Z:([0-9.]+)$", gcode, flags=re.M))
+    assert top == pytest.approx(2.0, abs=0.35)
+
+
+def test_openscad_imports_the_dxf(cut, tmp_path):
+    openscad = _need("openscad")
+    export(cut, tmp_path / "a.dxf")
+    (tmp_path / "a.scad").write_text('linear_extrude(height=2) import("a.dxf");\n')
+    out = _run([openscad, "-o", "a.stl", "a.scad"], tmp_path)
+    assert out.returncode == 0, out.stderr
+    import trimesh
+
+    mesh = trimesh.load(tmp_path / "a.stl")
+    # OpenSCAD's STL: the DXF's area (holes subtracted) extruded by 2 mm
+    assert mesh.volume == pytest.approx(cut.area_mm2 * 2.0, rel=1e-4)

@@ -32,7 +32,21 @@ nav:
   - Home: index.md
   - User guide:
       - Getting started: guide/getting-started.md
+      - Result directories: results.md
+  - Physics:
+      - Elements and meshes: elements.md
+      - Modal analysis: modal.md
+      - Topology optimization toolkit: topopt.md
+  - Designs:
+      - Compliance (SIMP): compliance.md
+      - Material (L0 / L2): material.md
+      - Appearance by exemplar: appearance.md
+      - Frequencies: frequency.md
+      - Mass properties: mass.md
+  - Fabrication: fabrication.md
   - Verification: verification.md
-  - Result directories: results.md
+  - Performance: performance.md
   - API reference:
       - torchfem: api/torchfem.md
+      - designs: api/designs.md
+      - fabrication: api/fabrication.md

@@ -1,0 +1,70 @@
+"""The weighted-sum failure of paper 001, Fig. 5: the linear blend A + λ C/C_opt needs λ tuned
+per exemplar, the constrained form (C <= α C_opt) does not.
+
+For two exemplars, optimize the bridge with the blend at several λ and with the constraint at
+α = 1.2, and draw one panel: each row an exemplar, each column a λ (then the constrained result),
+with C/C_opt under each shape. Run ``python docs/examples/appearance_weighted_sum.py [--small]``.
+"""
+
+import argparse
+import os
+from dataclasses import replace
+
+import torch
+
+from designs import appearance
+
+parser = argparse.ArgumentParser()
+parser.add_argument("--small", action="store_true", help="reduced size (tests)")
+parser.add_argument("--out", default="out/appearance_weighted_sum.png")
+args = parser.parse_args()
+small = args.small or os.environ.get("TORCHFEM_EXAMPLE_SMALL") == "1"
+torch.set_default_dtype(torch.float64)
+
+if small:
+    problem = appearance.builtin_problem("bridge", nelx=32, nely=16, vmax=0.3)
+    size, feature = (40, 40), 8
+    settings = appearance.AppearanceSettings(
+        delta=2, levels=2, iterations=(8, 4), copt_iterations=(20, 10)
+    )
+else:
+    problem = appearance.builtin_problem("bridge", nelx=96, nely=48, vmax=0.3)
+    size, feature = (120, 120), 16
+    settings = appearance.AppearanceSettings(
+        delta=4, iterations=(20, 10, 5), copt_iterations=(60, 30, 15)
+    )
+lambdas = (0.01, 0.1, 1.0, 10.0)
+reference = appearance.compliance_reference(problem, settings)
+rows = []
+for kind in ("cells", "sponge"):
+    exemplar = appearance.make_exemplar(kind, size=size, seed=0, feature=feature)
+    row = []
+    for lam in lambdas:
+        res = appearance.run(
+            problem, exemplar, replace(settings, weighted_sum=lam), reference=reference
+        )
+        row.append((f"A + {lam:g} C/C_opt", res))
+    res = appearance.run(problem, exemplar, replace(settings, alpha=1.2), reference=reference)
+    row.append(("ours, α = 1.2", res))
+    rows.append((exemplar, row))
+    print(kind, [f"{t}: x{r.compliance_ratio:.2f}" for t, r in row])
+
+import matplotlib  # noqa: E402
+
+matplotlib.use("Agg")
+from matplotlib.figure import Figure  # noqa: E402
+
+fig = Figure(figsize=(2.2 * (len(lambdas) + 2), 1.5 * len(rows)), layout="constrained")
+axes = fig.subplots(len(rows), len(lambdas) + 2, squeeze=False)
+for (exemplar, row), ax_row in zip(rows, axes, strict=True):
+    ax_row[0].imshow(exemplar.numpy().T, origin="lower", cmap="Greys", vmin=0, vmax=1)
+    ax_row[0].set_title("exemplar", fontsize=7)
+    for ax, (title, res) in zip(ax_row[1:], row, strict=True):
+        ax.imshow(res.density.numpy().T, origin="lower", cmap="Greys", vmin=0, vmax=1)
+        ax.set_title(f"{title}\n×{res.compliance_ratio:.2f}", fontsize=7)
+for ax in axes.ravel():
+    ax.set_xticks([])
+    ax.set_yticks([])
+os.makedirs(os.path.dirname(os.path.abspath(args.out)), exist_ok=True)
+fig.savefig(args.out, dpi=110)
+print("wrote", args.out)

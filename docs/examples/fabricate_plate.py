@@ -1,0 +1,50 @@
+"""From an optimized MBB beam to files for a laser cutter, a 3D printer and CAD.
+
+Optimizes the classic MBB beam (SIMP, designs.compliance), writes its result directory, then turns
+the density into cut paths and writes SVG and DXF (laser cutter), STL (printer), STEP (CAD) and a
+PNG preview. The same as ``torchfem export RESULT --svg ... --dxf ... --stl ... --png ...``.
+
+    python docs/examples/fabricate_plate.py [--small] [--out DIR]
+
+``--small`` (or ``TORCHFEM_EXAMPLE_SMALL=1``) runs a coarse, short optimization for tests.
+"""
+
+import argparse
+import os
+from pathlib import Path
+
+import fabrication
+from designs.compliance import run
+from designs.compliance.problems import mbb
+
+parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+parser.add_argument("--small", action="store_true", help="coarse grid, few iterations")
+parser.add_argument("--out", default="out/fabricate_plate", help="output folder")
+args = parser.parse_args()
+small = args.small or os.environ.get("TORCHFEM_EXAMPLE_SMALL") == "1"
+out = Path(args.out)
+out.mkdir(parents=True, exist_ok=True)
+
+# 1. optimize (the design side) and write the result directory
+nelx, nely, iters = (48, 16, 30) if small else (120, 40, 100)
+run(mbb(nelx, nely), out=out / "result", max_iter=iters, progress=not small, plot=False)
+
+# 2. read it back (the fabrication side knows only the directory format)
+result = fabrication.read_result(out / "result")
+
+# 3. cut paths: threshold 0.5, keep what is anchored to supports and loads, upsample x2,
+#    contours in mm (the beam 240 mm wide), 0.15 mm kerf, no bars thinner than 1 mm
+cut = fabrication.cut_paths(
+    result.density, result.anchors, width_mm=240.0, kerf_mm=0.15, min_feature_mm=1.0
+)
+print(f"removed {cut.components.removed} loose piece(s), {cut.components.removed_measure:.1f} mm²")
+
+# 4. one call per file; the suffix picks the writer
+for name in ("mbb.svg", "mbb.dxf", "mbb.stl", "mbb.step", "mbb.png"):
+    report = fabrication.export(cut, out / name, thickness_mm=3.0)
+    details = ", ".join(
+        f"{k}={v:.6g}" if isinstance(v, float) else f"{k}={v}"
+        for k, v in report.items()
+        if k not in ("path", "format")
+    )
+    print(f"{name}: {details}")

@@ -1,0 +1,84 @@
+"""A glockenspiel of aluminium bars tuned like a marimba (1 : 4 : 10 overtones), as STL + WAV.
+
+Each bar is cut from aluminium plate (E = 69 GPa, ν = 0.33, ρ = 2700 kg/m³) along a rectangle
+and undercut by a thickness field (manifold harmonics of the outline); the subspace projection
+optimizer (Musialski et al. 2016) tunes its first three vertical bending modes to the note and
+its 4th and 10th harmonics. Writes per bar an STL (mm), a spectrum plot with the targets and the
+struck sound, then a melody played on all bars.
+
+    python docs/examples/glockenspiel.py [--small] [--out DIR]
+
+``--small`` (or ``TORCHFEM_EXAMPLE_SMALL=1``): one bar on a coarse mesh (for tests).
+"""
+
+import argparse
+import json
+import os
+from pathlib import Path
+
+import numpy as np
+import torch
+import trimesh
+
+from designs.frequency import FrequencyProblem, run, synthesize, write_outputs, write_wav
+from designs.frequency.sound import strike_amplitudes
+from fabrication.exporters import export
+
+torch.set_default_dtype(torch.float64)
+parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+parser.add_argument("--small", action="store_true", help="one bar, coarse mesh")
+parser.add_argument("--out", default="out/glockenspiel", help="output folder")
+args = parser.parse_args()
+small = args.small or os.environ.get("TORCHFEM_EXAMPLE_SMALL") == "1"
+out = Path(args.out)
+out.mkdir(parents=True, exist_ok=True)
+
+# A minor pentatonic from A4; bar length scales like 1/sqrt(f) (bending: f ∝ t / L²)
+notes = (
+    {"A4": 440.0}
+    if small
+    else {"A4": 440.0, "C5": 523.25, "D5": 587.33, "E5": 659.26, "G5": 783.99}
+)
+report, sounds = {}, []
+for name, pitch in notes.items():
+    problem = FrequencyProblem(
+        shape="bar",
+        targets=(pitch, 4 * pitch, 10 * pitch),
+        length=0.24 * np.sqrt(440.0 / pitch),
+        width=0.04,
+        thickness=0.01,
+        mesh_size=0.012 if small else 0.008,
+        n_harmonics=16,
+    )
+    result = run(problem)
+    folder = out / name
+    files = write_outputs(folder, result)
+    V, F = result.bar.surface(result.alpha)
+    export(trimesh.Trimesh(V * 1000.0, F, process=False), folder / f"{name}.stl")
+    s = result.summary()
+    report[name] = {k: s[k] for k in ("targets_hz", "achieved_hz", "max_rel_error", "time_s")}
+    print(
+        f"{name}: "
+        + ", ".join(f"{f:.1f}" for f in result.achieved)
+        + f" Hz (max error {s['max_rel_error']:.2%}, {s['time_s']:.1f} s) -> {files['sound_wav']}"
+    )
+    # the bar's partials, struck off-centre, for the melody
+    with torch.no_grad():
+        modes = result.bar.modes(result.alpha, len(result.frequencies))
+    lo, hi = result.bar.points.min(0), result.bar.points.max(0)
+    amp = strike_amplitudes(
+        result.bar, result.alpha, modes, (lo + hi) / 2 + [0.15 * (hi - lo)[0], 0]
+    )
+    sounds.append((result.frequencies, amp))
+
+# a melody: every bar in turn, then back down
+rate, step = 44100, 0.35
+order = list(range(len(sounds))) + list(range(len(sounds) - 2, -1, -1))
+melody = np.zeros(int((len(order) * step + 1.5) * rate))
+for k, i in enumerate(order):
+    y = synthesize(*sounds[i], duration=1.5, rate=rate)
+    start = int(k * step * rate)
+    melody[start : start + len(y)] += y
+write_wav(out / "melody.wav", melody / np.abs(melody).max(), rate)
+(out / "glockenspiel.json").write_text(json.dumps(report, indent=2))
+print(f"wrote {out}/melody.wav and {len(notes)} tuned bars")

@@ -1,0 +1,81 @@
+"""Material design from one force–displacement pair: L0 (few regions) versus L2 (smooth).
+
+A sculpture-like figure carries three materials (3e7, 1e7, 5e7 Pa from top to bottom). A push on
+the forehead deforms it; from the force and the forehead's displacement alone we recover a
+material distribution with L0-regularized ADMM (Li & Zheng 2022) and with L2 smoothing, then show
+the μ/r_p trade-off: larger ratios give fewer regions.
+
+Run ``python docs/examples/material_l0_vs_l2.py`` (``TORCHFEM_EXAMPLE_SMALL=1`` for a quick,
+coarse run). Pictures go to ``docs/images/material_*.png``.
+"""
+
+import os
+import warnings
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt
+import numpy as np
+import torch
+
+from designs.material import Settings, figure_problem, run
+
+warnings.simplefilter("ignore", UserWarning)
+torch.set_default_dtype(torch.float64)
+SMALL = os.environ.get("TORCHFEM_EXAMPLE_SMALL") == "1"
+HEIGHT = 20 if SMALL else 32  # cells; 80 gives the ~12k-hex case of benchmarks/bench_material.py
+ADMM = Settings(
+    max_iterations=4 if SMALL else 300, inner_iterations=10, refit_iterations=30 if SMALL else 100
+)
+L2 = Settings(l2_iterations=40 if SMALL else 1000)
+OUT = Path(os.environ.get("TORCHFEM_EXAMPLE_OUT", Path(__file__).resolve().parents[1] / "images"))
+OUT.mkdir(parents=True, exist_ok=True)
+
+# --- the two regularizations on the same data ---------------------------------------------------
+l0 = run(figure_problem(HEIGHT, regularization="l0", mu=1e-7, r_p=1e-5), ADMM)
+l2 = run(figure_problem(HEIGHT, regularization="l2", mu=1e-6), L2)
+for name, r in (("L0", l0), ("L2", l2)):
+    print(
+        f"{name}: eps_u = {r.eps_u_max:.3%}, eps_E = {r.eps_E:.1%}, regions = {r.n_regions}, "
+        f"distinct values = {r.quantization.n_values}, {r.time_s:.1f} s"
+    )
+
+
+def front_view(result, field):
+    """The per-cell field on the middle y-slice of the figure's grid (NaN outside)."""
+    p = result.problem
+    grid = np.full(p.grid.n_cells, np.nan)
+    grid[p.grid_cells.numpy()] = field
+    g = grid.reshape(p.grid.shape)
+    return g[:, g.shape[1] // 2, :].T  # (z, x) for imshow
+
+
+fields = [
+    ("ground truth", l0.problem.E_true.numpy()),
+    (f"L0: {l0.n_regions} regions, ε_u = {l0.eps_u_max:.2%}", l0.E.numpy()),
+    (f"L2: {l2.n_regions} regions, ε_u = {l2.eps_u_max:.2%}", l2.E.numpy()),
+]
+fig, axes = plt.subplots(1, 3, figsize=(10, 5), constrained_layout=True)
+for ax, (title, E) in zip(axes, fields, strict=True):
+    im = ax.imshow(front_view(l0, E / 1e7), origin="lower", cmap="viridis", vmin=0, vmax=10)
+    ax.set_title(title, fontsize=10)
+    ax.set_axis_off()
+fig.colorbar(im, ax=axes, shrink=0.8, label="E (1e7 Pa), middle slice")
+fig.savefig(OUT / "material_l0_vs_l2.png", dpi=110)
+
+# --- the mu / r_p trade-off ----------------------------------------------------------------------
+r_p = 1e-5
+ratios = (0.01, 1.0) if SMALL else (0.001, 0.01, 0.1, 1.0)
+counts = []
+for ratio in ratios:
+    r = run(figure_problem(HEIGHT, mu=ratio * r_p, r_p=r_p), ADMM)
+    counts.append((ratio, r.n_regions, r.eps_u_max))
+    print(f"mu/r_p = {ratio:g}: {r.n_regions} regions, eps_u = {r.eps_u_max:.3%}")
+fig, ax = plt.subplots(figsize=(5, 3.5), constrained_layout=True)
+ax.semilogx([c[0] for c in counts], [c[1] for c in counts], "o-")
+ax.set_xlabel("μ / r_p")
+ax.set_ylabel("material regions")
+ax.set_title("L0: larger μ/r_p, sparser material")
+fig.savefig(OUT / "material_tradeoff.png", dpi=110)

@@ -12,10 +12,11 @@ from designs.compliance import mbb, run
 
 
 def test_mma_small_mbb_respects_volume():
-    r = run(mbb(30, 10, optimizer="mma"), progress=False, max_iter=30, plot=False)
+    # MMA converges in 62 iterations here (226.42 against OC's 225.52); 30 were not enough.
+    r = run(mbb(30, 10, optimizer="mma"), progress=False, max_iter=100, plot=False)
     assert max(r.history["volume_fraction"][5:]) <= 0.5 + 1e-4
     oc = run(mbb(30, 10), progress=False, plot=False)
-    assert r.history["compliance"][-1] < 1.05 * oc.summary["compliance"]
+    assert r.history["compliance"][-1] == pytest.approx(oc.summary["compliance"], rel=0.01)
 
 
 def test_gcmma_needs_true_gradients():

@@ -193,14 +193,15 @@ def cluster_means(
 # ---------------------------------------------------------------------------- forward helpers
 def default_shift(pattern: SparsePattern, K: torch.Tensor, M: torch.Tensor) -> float:
     """A shift just below zero, scaled by max(diag K / diag M) (the order of the largest
-    eigenvalue): K − σM is then positive definite with a condition number near 10⁸ · cond(M),
-    and the eigenvalues nearest σ are the smallest ones."""
+    eigenvalue): K − σM is then positive definite with a condition number near 10⁵ · cond(M),
+    and the eigenvalues nearest σ are the smallest ones. A shift of −1e-8 · scale left rigid-body
+    residuals of free-free quadratic-wedge meshes just above the 1e-6 check."""
     dK = pattern.diagonal(K).detach().double()
     dM = pattern.diagonal(M).detach().double()
     if (dM <= 0).any():
         raise TorchFEMError("the mass matrix has non-positive diagonal entries: it must be PD")
     scale = float((dK.abs() / dM).max())
-    return -1e-8 * (scale if scale > 0 else 1.0)
+    return -1e-5 * (scale if scale > 0 else 1.0)
 
 
 def _sign_reference(n: int) -> np.ndarray:

@@ -72,7 +72,7 @@ def factorization_count(pattern) -> int:
     return 0 if h is None else h.factorizations
 
 
-@register_backend(NAME)
+@register_backend(NAME, requires="pypardiso")
 def _pardiso_reuse(pattern, values, **context) -> Solver:
     handle = _HANDLES.get(pattern)
     if handle is None:
@@ -89,12 +89,3 @@ def _pardiso_reuse(pattern, values, **context) -> Solver:
         return x.reshape(b.shape)
 
     return Solver(apply, NAME)
-
-
-# the registry checks dependencies by name; this backend needs pypardiso like "pardiso"
-try:
-    from torchfem.linalg import backends as _backends
-
-    _backends._DEPENDENCY.setdefault(NAME, "pypardiso")
-except (ImportError, AttributeError):  # pragma: no cover - older core
-    pass

@@ -24,11 +24,17 @@ from .pattern import SparsePattern
 _BACKENDS: dict[str, Callable[..., Solver]] = {}
 
 
-def register_backend(name: str):
-    """Decorator: register ``factory(pattern, values, **context) -> Solver`` under ``name``."""
+def register_backend(name: str, requires: str | None = None):
+    """Decorator: register ``factory(pattern, values, **context) -> Solver`` under ``name``.
+
+    ``requires`` names the importable package the backend needs; without it the backend is
+    left out of :func:`available_backends` and asking for it gives an install hint.
+    """
 
     def wrap(factory):
         _BACKENDS[name] = factory
+        if requires is not None:
+            _DEPENDENCY[name] = requires
         return factory
 
     return wrap

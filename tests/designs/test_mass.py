@@ -45,7 +45,7 @@ def test_mass_property_gradient():
     f = lambda a: torch.cat(
         [shell.mass_properties(a)["center"], shell.mass_properties(a)["volume"][None]]
     )
-    torch.autograd.gradcheck(f, (0.2 * torch.randn(4, requires_grad=True),))
+    assert torch.autograd.gradcheck(f, (0.2 * torch.randn(4, requires_grad=True),))
 
 
 def test_leaning_shape_made_to_stand():

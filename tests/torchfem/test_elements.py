@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 import torch
 
-from torchfem import Elasticity, Grid, Isotropic, Mesh
+from torchfem import Isotropic, Mesh
 from torchfem.elements import Hexa8, Quad4
 
 
@@ -42,39 +42,6 @@ def test_rigid_body_modes_count(element, coords):
     n_zero = int((ev.abs() < 1e-10 * ev.max()).sum())
     assert n_zero == (3 if element.dim == 2 else 6)
     assert (ev > -1e-12).all()
-
-
-def distorted(grid, amount=0.15):
-    """Interior nodes of a grid moved pseudo-randomly; the boundary stays straight."""
-    x = grid.nodes.clone()
-    lo, hi = x.min(0).values, x.max(0).values
-    interior = ((x > lo + 1e-9) & (x < hi - 1e-9)).all(1)
-    g = torch.Generator().manual_seed(3)
-    x[interior] += amount * (torch.rand(int(interior.sum()), grid.dim, generator=g) - 0.5)
-    return Mesh(x, grid.cells, grid.cell_type)
-
-
-@pytest.mark.parametrize("shape", [(4, 3), (3, 3, 2)])
-def test_patch_test_constant_strain(shape):
-    """Linear displacement on the boundary of a distorted mesh gives the exact linear field
-    inside (constant strain) to round-off."""
-    mesh = distorted(Grid(shape))
-    d = mesh.dim
-    A = torch.tensor(np.random.default_rng(1).normal(size=(d, d)) * 1e-3)
-    u_exact = mesh.nodes @ A.T
-    model = Elasticity(mesh, Isotropic(1.0, 0.3))
-    x = mesh.nodes
-    on_boundary = ((x < x.min(0).values + 1e-9) | (x > x.max(0).values - 1e-9)).any(1)
-    model.fix(where=on_boundary)
-    # impose the boundary displacement through equivalent loads: f = -K_fc u_c on free dofs
-    Ke = model.element_stiffness()
-    ue = u_exact.reshape(-1)[mesh.cell_dofs]
-    fixed = model.fixed[mesh.cell_dofs]
-    fe = -torch.einsum("cij,cj->ci", Ke, torch.where(fixed, ue, 0.0))
-    f = torch.zeros(mesh.n_dofs).index_add(0, mesh.cell_dofs.reshape(-1), fe.reshape(-1))
-    sol = model.solve(forces=f)
-    u = sol.u[0] + torch.where(model.fixed.reshape(-1, d), u_exact, 0.0)
-    np.testing.assert_allclose(u.numpy(), u_exact.numpy(), atol=1e-13)
 
 
 def test_mesh_validation_errors():

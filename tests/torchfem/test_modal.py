@@ -127,7 +127,8 @@ def test_eigsh_warns_when_k_cuts_a_repeated_cluster():
     _, model = beam(4.0, (8, 2, 2))
     pattern, K, M = matrices(model)
     with pytest.warns(UserWarning, match="cluster"):
-        eigsh(pattern, K, M, 1)  # the first bending pair is repeated
+        lam, _ = eigsh(pattern, K, M, 1)  # the first bending pair is repeated
+    assert lam.shape == (1,)
 
 
 def test_clusters_and_cluster_means():
@@ -314,7 +315,7 @@ def test_mode_shape_gradient_for_a_simple_mode(small_beam):
 def test_no_warning_when_clusters_are_whole(small_beam):
     _, modal = small_beam
     with warnings.catch_warnings():
-        warnings.simplefilter("error")
-        modal.modes(3)
+        warnings.simplefilter("error")  # any warning fails the test
+        assert len(modal.modes(3).eigenvalues) == 3
     with pytest.warns(UserWarning, match="cluster"):
-        modal.modes(4)
+        assert len(modal.modes(4).eigenvalues) == 4

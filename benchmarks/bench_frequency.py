@@ -1,4 +1,4 @@
-"""Benchmark of the subspace projection optimizer against Musialski et al. 2016, Tables 1, 2, 4.
+"""Benchmark of the subspace projection optimizer against Musialski et al. 2016, Tables 1–4.
 
 Runs each problem from several starts with and without subspace projection (SP), with
 Levenberg–Marquardt (LM) and/or quasi-Newton (QN), and prints markdown tables with the paper's
@@ -79,7 +79,10 @@ def frequency_table(model, base: dict, starts: int, algos=("lm", "qn")):
                         "spfe": r.optimizer.n_sub,
                     }
                 )
-            n = base["n_harmonics"]
+            if base.get("param", "thickness") == "cage":
+                n = 2 * base["cage_points"] - 3
+            else:
+                n = base["n_harmonics"]
             rows.append(
                 _row(model, f"{method.upper()} ({n})", ("SP" if subspace else "Full") + "+CM", runs)
             )
@@ -136,7 +139,7 @@ def markdown(rows) -> str:
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--quick", action="store_true", help="fewer random starts")
-    ap.add_argument("--tables", default="1,2,4", help="which tables to run")
+    ap.add_argument("--tables", default="1,2,3,4", help="which tables to run")
     ap.add_argument("--algos", default="lm,qn", help="Table 1 local methods (lm, qn)")
     ap.add_argument("--json", help="also write the rows as JSON")
     args = ap.parse_args(argv)
@@ -171,6 +174,25 @@ def main(argv=None):
         out["table2"] = rows
         print(
             "Table 2 (fish, fundamental + 3 overtones, 18 parameters)\n\n" + markdown(rows),
+            flush=True,
+        )
+    if "3" in tables:
+        cagep = dict(
+            shape="fish",
+            length=0.2,
+            thickness=0.008,
+            modes="all",
+            param="cage",
+            cage_points=9,
+            targets=(1200.0, 2900.0, 3300.0),
+            mesh_size=0.01,
+            max_evals=150,
+            start_amplitude=0.002,
+        )
+        rows = frequency_table("Fish (cage)", cagep, 3 if args.quick else 10, algos=("lm",))
+        out["table3"] = rows
+        print(
+            "Table 3 (fish in a 9-point cage, 3 frequencies, 15 parameters)\n\n" + markdown(rows),
             flush=True,
         )
     if "4" in tables:

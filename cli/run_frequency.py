@@ -35,7 +35,15 @@ def register(sub):
         choices=("vertical", "all"),
         help="modes that count (default: vertical for bar, all otherwise)",
     )
+    p.add_argument(
+        "--param",
+        choices=("thickness", "cage"),
+        default="thickness",
+        help="thickness field from harmonics (outline kept) or a deformation cage (constant "
+        "thickness, outline moves)",
+    )
     p.add_argument("--harmonics", type=int, default=16, help="design parameters (harmonics)")
+    p.add_argument("--cage-points", type=int, default=9, help="control points of the cage")
     p.add_argument("--mesh-size", type=float, default=0.01, help="triangle edge (m)")
     p.add_argument("--length", type=float, default=0.24, help="bar / outline length (m)")
     p.add_argument("--width", type=float, default=0.04, help="bar width (m)")
@@ -71,6 +79,8 @@ def run(args) -> int:
         targets=_floats(args.targets),
         modes=modes,
         n_harmonics=args.harmonics,
+        param=args.param,
+        cage_points=args.cage_points,
         mesh_size=args.mesh_size,
         length=args.length,
         width=args.width,
@@ -103,7 +113,9 @@ def run(args) -> int:
             "time_s",
         )
     }
-    report.update({"modes": modes, "n_params": result.bar.n_params, "files": files})
+    report.update(
+        {"modes": modes, "param": args.param, "n_params": result.bar.n_params, "files": files}
+    )
     emit(report, args.json, title=f"torchfem run frequency: {args.shape}")
     return 0
 

@@ -102,6 +102,10 @@ class ExtrudedBar:
         """Thickness per outline vertex (n,) in metres."""
         return self.clamp(self.basis.to(alpha) @ alpha + self.shift.to(alpha))
 
+    def is_valid(self, alpha: torch.Tensor) -> bool:
+        """Every thickness field of the soft clamp is a valid bar."""
+        return True
+
     def recentre(self, alpha: torch.Tensor) -> torch.Tensor:
         """Make the current thickness the clamp's origin (paper §5.3); returns α = 0."""
         self.shift = self.clamp.inverse(self.thickness(alpha.detach()))
@@ -170,23 +174,57 @@ class ExtrudedBar:
         Me = el.mass(coords, float(self.material.density))
         return self.assembler.values(Ke), self.assembler.values(Me)
 
-    def modes(self, alpha: torch.Tensor, n: int = 12) -> Modes:
-        """The first ``n`` elastic modes (the 6 rigid-body modes are dropped)."""
+    def modes(self, alpha: torch.Tensor, n: int = 12, grad: bool = True) -> Modes:
+        """The first ``n`` elastic modes (the 6 rigid-body modes are dropped).
+
+        The eigenvalues are differentiable in α (the vectors are not): the eigen-solve runs on
+        detached matrices and ∂λ_i/∂x = v_iᵀ (∂K/∂x − λ_i ∂M/∂x) v_i (first-order
+        perturbation, M-orthonormal v_i) comes from :func:`modal_energies`, whose graph is
+        a few small tensors per cell instead of the (n_cells, 45, 45) element matrices: the
+        k backward passes of a Jacobian cost several times less. For a repeated eigenvalue the
+        individual derivatives depend on the basis of the cluster, their sum does not
+        (use cluster means, as :class:`~designs.frequency.FrequencyProperties` does).
+        ``grad=False`` returns detached eigenvalues; :meth:`eigenvalues_with_grad` then attaches
+        the gradient to the few that are needed.
+        """
         from torchfem.linalg.eigen import eigsh
 
-        K, M = self.matrices(alpha)
+        x = self.nodes(alpha)
+        with torch.no_grad():
+            coords = x.detach()[self.cells]
+            el = Wedge15()
+            Ke = isotropic_stiffness(el, coords, self.material)
+            Me = el.mass(coords, float(self.material.density))
+            K, M = self.assembler.values(Ke), self.assembler.values(Me)
         pattern = self.assembler.pattern
         # a shift well below the spectrum but not at round-off distance from the 6 rigid modes,
         # so that their residuals are measured against a meaningful scale
-        dK, dM = pattern.diagonal(K.detach()), pattern.diagonal(M.detach())
+        dK, dM = pattern.diagonal(K), pattern.diagonal(M)
         sigma = -1e-5 * float((dK / dM).max())
+        # ARPACK at machine precision (tol=0): a looser tol saves ~20 % of the iterations
+        # but lets Lanczos miss one member of a degenerate pair (seen on the bells)
         pairs = eigsh(pattern, K, M, n + 6, sigma=sigma, backend="splu")
         lam = pairs.eigenvalues[6:]
-        if float(lam[0].detach()) <= 1e-6 * float(lam[-1].detach()):
+        if float(lam[0]) <= 1e-6 * float(lam[-1]):
             raise TorchFEMError("more than 6 zero-frequency modes: the bar is not connected")
         V = pairs.eigenvectors[:, 6:].reshape(self.n_nodes, 3, -1)
+        if grad and x.requires_grad:
+            e = modal_energies(Wedge15(), x[self.cells], V[self.cells], self.material, lam)
+            lam = lam + (e - e.detach())  # value λ, gradient v_iᵀ (dK − λ_i dM) v_i
         freq = torch.sqrt(lam.clamp_min(0)) / (2 * torch.pi)
-        return Modes(freq, lam, V, self._classify(V.detach(), M.detach()))
+        return Modes(freq, lam, V, self._classify(V, M))
+
+    def eigenvalues_with_grad(self, alpha: torch.Tensor, modes: Modes, indices) -> torch.Tensor:
+        """λ[indices] of ``modes`` (computed at ``alpha``) with their gradient in α attached,
+        (len(indices),)."""
+        idx = torch.as_tensor(indices, dtype=torch.long)
+        lam = modes.eigenvalues.detach()[idx]
+        x = self.nodes(alpha)
+        if not x.requires_grad or len(idx) == 0:
+            return lam
+        U = modes.vectors.detach()[:, :, idx]
+        e = modal_energies(Wedge15(), x[self.cells], U[self.cells], self.material, lam)
+        return lam + (e - e.detach())
 
     def _classify(self, V, M) -> tuple[str, ...]:
         """ "vertical" for modes dominated by z motion and even about y = 0 (bending in the
@@ -259,6 +297,31 @@ def isotropic_stiffness(element, coords: torch.Tensor, material: Isotropic) -> t
     K = K + mu * dots[:, :, None, :, None] * eye[None, None, :, None, :]
     n = coords.shape[1] * 3
     return K.reshape(len(coords), n, n)
+
+
+def modal_energies(element, coords, U, material: Isotropic, lam) -> torch.Tensor:
+    """Σ_e u_eᵀ (K_e − λ M_e) u_e per mode, (k,), differentiable in ``coords`` (the modes
+    ``U`` (n_cells, n_nodes, 3, k) and ``lam`` (k,) held fixed).
+
+    The strain energy density is λ_L tr(H)² + μ (tr(H²) + tr(H Hᵀ)) with H = ∂u/∂x, the same
+    quadrature as :func:`isotropic_stiffness`; the kinetic term ρ |N u|² uses the mass rule of
+    :meth:`Element.mass`. At the eigenpair the value is 0 and the gradient is ∂λ/∂coords.
+    """
+    E, nu = float(material.E), float(material.nu)
+    lam_l = E * nu / ((1 + nu) * (1 - 2 * nu))
+    mu = E / (2 * (1 + nu))
+    U = U.detach().to(coords)
+    g, dV, _ = element.gradients(coords)  # (c, q, a, 3), (c, q)
+    H = torch.einsum("caik,cqaj->cqkij", U, g)  # (c, q, k, 3, 3)
+    tr = torch.diagonal(H, dim1=-2, dim2=-1).sum(-1)
+    dens = lam_l * tr**2 + mu * ((H * H.transpose(-1, -2)).sum((-2, -1)) + (H * H).sum((-2, -1)))
+    strain = torch.einsum("cqk,cq->k", dens, dV)
+    pts, _ = element.rule(element.mass_degree)
+    N = torch.as_tensor(element.shape(pts), dtype=coords.dtype, device=coords.device)
+    _, dVm, _ = element.gradients(coords, degree=element.mass_degree)
+    u = torch.einsum("qa,caik->cqik", N, U)
+    kinetic = float(material.density) * torch.einsum("cqik,cq->k", u * u, dVm)
+    return strain - lam.detach().to(coords) * kinetic
 
 
 def _mirror_map(x: np.ndarray, axis: int = 1) -> np.ndarray | None:

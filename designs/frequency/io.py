@@ -14,16 +14,19 @@ from ..result import Result, write_result
 from .sound import spectrum_dict
 
 
-def height_map(bar, thickness, cell: float) -> tuple[np.ndarray, tuple, tuple]:
-    """Thickness / t_max on a grid (nx, ny) of ``cell``-sized cells, linear per triangle."""
+def height_map(bar, thickness, cell: float, points=None) -> tuple[np.ndarray, tuple, tuple]:
+    """Thickness / t_max on a grid (nx, ny) of ``cell``-sized cells, linear per triangle, over
+    the outline triangulation's ``points`` (default ``bar.points``; the deformed ones for a
+    cage)."""
     from matplotlib.tri import LinearTriInterpolator, Triangulation
 
-    lo, hi = bar.points.min(0), bar.points.max(0)
+    points = bar.points if points is None else points
+    lo, hi = points.min(0), points.max(0)
     n = np.maximum(1, np.ceil((hi - lo) / cell).astype(int))
     cx = lo[0] + (np.arange(n[0]) + 0.5) * cell
     cy = lo[1] + (np.arange(n[1]) + 0.5) * cell
     X, Y = np.meshgrid(cx, cy, indexing="ij")
-    tri = Triangulation(bar.points[:, 0], bar.points[:, 1], bar.triangles)
+    tri = Triangulation(points[:, 0], points[:, 1], bar.triangles)
     t = LinearTriInterpolator(tri, thickness)(X, Y)
     density = np.ma.filled(t, 0.0) / bar.bounds[1]
     return np.clip(density, 0, 1), (cell, cell), (float(lo[0]), float(lo[1]))
@@ -33,7 +36,19 @@ def to_result(result) -> Result:
     """The :class:`~designs.result.Result` of a :class:`~designs.frequency.FrequencyResult`."""
     p, bar = result.problem, result.bar
     V, F = bar.surface(result.alpha)
-    density, cell, origin = height_map(bar, result.thickness, p.mesh_size / 2)
+    cage = hasattr(bar, "outline_points")
+    points = bar.outline_points(result.alpha).detach().numpy() if cage else bar.points
+    density, cell, origin = height_map(bar, result.thickness, p.mesh_size / 2, points)
+    extra, extra_desc = {}, {}
+    if cage:
+        extra = {
+            "cage": bar.cage.numpy(),
+            "deformed_cage": bar.deformed_cage(result.alpha).detach().numpy(),
+        }
+        extra_desc = {
+            "cage": "rest cage polygon (n, 2), m",
+            "deformed_cage": "optimized cage polygon (n, 2), m",
+        }
     opt = result.optimizer
     return Result(
         design="frequency",
@@ -60,19 +75,21 @@ def to_result(result) -> Result:
             "nodes": V,
             "faces": F.astype(np.int64),
             "thickness": result.thickness,
-            "outline_points": bar.points,
+            "outline_points": points,
             "outline_triangles": bar.triangles,
             "alpha": result.alpha.numpy(),
             "frequencies": result.frequencies,
+            **extra,
         },
         field_descriptions={
             "nodes": "closed surface of the bar, vertices (n, 3) in metres",
             "faces": "closed surface triangles (f, 3)",
             "thickness": "thickness per outline vertex (m)",
-            "outline_points": "outline triangulation vertices (n, 2), m",
+            "outline_points": "outline triangulation vertices (n, 2), m (deformed, for a cage)",
             "outline_triangles": "outline triangulation (t, 3)",
-            "alpha": "design parameters (manifold-harmonic coefficients, m)",
+            "alpha": "design parameters (manifold-harmonic coefficients or cage dofs, m)",
             "frequencies": "computed elastic mode frequencies (Hz)",
+            **extra_desc,
         },
         length_unit="m",
     )

@@ -25,7 +25,8 @@ from torchfem.materials import Isotropic
 from torchfem.optim.subspace import SubspaceResult, minimize_properties
 
 from .bar import ExtrudedBar, Modes
-from .outline import fish, read_outline, rectangle_mesh, star, triangulate
+from .cage import CageBar, make_cage
+from .outline import fish, read_outline, rectangle, rectangle_mesh, star, triangulate
 
 #: Aluminium of the issue: E = 69 GPa, ν = 0.33, ρ = 2700 kg/m³.
 ALUMINIUM = {"E": 69e9, "nu": 0.33, "density": 2700.0}
@@ -47,7 +48,13 @@ class FrequencyProblem:
     length, width : size of the built-in bar and of procedural outlines (m).
     thickness : initial uniform thickness (m).
     bounds : (t_min, t_max) thickness bounds of the soft clamp (m).
-    n_harmonics : design parameters m (manifold harmonics of the outline).
+    n_harmonics : design parameters m (manifold harmonics of the outline) with
+        ``param="thickness"``.
+    param : ``"thickness"`` (the outline stays, the thickness varies: manifold harmonics) or
+        ``"cage"`` (constant thickness, the outline follows a cage of ``cage_points`` control
+        points; 2n − 3 parameters, fewer with ``modes="vertical"``, which keeps it symmetric).
+    cage_points : n, control points of the cage.
+    cage_bound : largest cage-dof displacement, a fraction of the mean cage edge.
     mesh_size : target triangle edge (m); the built-in bar uses a structured grid of this size.
     lock : pairs (i, j) of counted modes driven to one frequency (mean to the target, split to 0).
     method, subspace, tau, tol, max_evals : optimizer settings (tol: relative frequency error).
@@ -66,6 +73,9 @@ class FrequencyProblem:
     thickness: float = 0.01
     bounds: tuple = (0.0015, 0.014)
     n_harmonics: int = 16
+    param: str = "thickness"
+    cage_points: int = 9
+    cage_bound: float = 0.3
     mesh_size: float = 0.01
     outline_scale: float = 1.0
     lock: tuple = ()
@@ -97,6 +107,8 @@ class FrequencyProblem:
                 )
         if self.modes not in ("vertical", "all"):
             raise TorchFEMError(f"modes must be 'vertical' or 'all', got {self.modes!r}")
+        if self.param not in ("thickness", "cage"):
+            raise TorchFEMError(f"param must be 'thickness' or 'cage', got {self.param!r}")
         if self.start not in ("zero", "random"):
             raise TorchFEMError(f"start must be 'zero' or 'random', got {self.start!r}")
         if self.shape not in ("bar", "fish", "star") and not Path(self.shape).exists():
@@ -110,7 +122,8 @@ class FrequencyProblem:
 
 
 def build_bar(problem: FrequencyProblem) -> ExtrudedBar:
-    """The extruded-bar model of a problem."""
+    """The extruded-bar model of a problem (a :class:`~designs.frequency.cage.CageBar` for
+    ``param="cage"``)."""
     mat = Isotropic(problem.E, problem.nu, problem.density)
     symmetric = problem.modes == "vertical"
     h = problem.mesh_size
@@ -118,6 +131,7 @@ def build_bar(problem: FrequencyProblem) -> ExtrudedBar:
         nx = 2 * max(1, round(problem.length / h / 2))
         ny = 2 * max(1, round(problem.width / h / 2))
         pts, tri = rectangle_mesh(problem.length, problem.width, nx, ny)
+        poly = rectangle(problem.length, problem.width)
     else:
         if problem.shape == "fish":
             poly = fish(problem.length)
@@ -130,6 +144,17 @@ def build_bar(problem: FrequencyProblem) -> ExtrudedBar:
         pts, tri = triangulate(poly, h)
         if symmetric:
             pts, tri = _mirror_triangulation(pts, tri, poly, h)
+    if problem.param == "cage":
+        cage = make_cage(poly, problem.cage_points, symmetric=symmetric)
+        return CageBar(
+            pts,
+            tri,
+            mat,
+            cage,
+            thickness=problem.thickness,
+            bound=problem.cage_bound,
+            symmetric=symmetric,
+        )
     return ExtrudedBar(
         pts,
         tri,
@@ -198,16 +223,27 @@ class FrequencyProperties:
         from torchfem.linalg.eigen import cluster_means, eigenvalue_clusters
 
         n = self.n_targets * (3 if self.modes == "vertical" else 1) + self.extra_modes
-        m = self.bar.modes(alpha, n)
+        if not self.bar.is_valid(alpha):
+            # a folded outline (cage): no physical spectrum; the optimizer rejects the step
+            return torch.full((self.n_targets,), torch.nan, dtype=alpha.dtype)
+        m = self.bar.modes(alpha, n, grad=False)
         self.last = m
         idx = self.counted(m)
         if len(idx) < self.n_targets:
             raise TorchFEMError(
                 f"only {len(idx)} {self.modes} modes among the first {n}: raise extra_modes"
             )
-        lam = m.eigenvalues
         # repeated eigenvalues: only symmetric functions of a cluster are differentiable
-        lam = cluster_means(lam, eigenvalue_clusters(lam.detach(), 1e-7))
+        clusters = eigenvalue_clusters(m.eigenvalues.detach(), 1e-7)
+        counted = set(idx.tolist())
+        need = sorted(counted | {i for c in clusters if counted.intersection(c) for i in c})
+        need_t = torch.as_tensor(need, dtype=torch.long)
+        lam = (
+            m.eigenvalues.detach()
+            .to(alpha)
+            .index_put((need_t,), self.bar.eigenvalues_with_grad(alpha, m, need))
+        )
+        lam = cluster_means(lam, clusters)
         f = torch.sqrt(lam[idx].clamp_min(0)) / (2 * torch.pi)
         out = list(f.unbind())
         for i, j in self.lock:

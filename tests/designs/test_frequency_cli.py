@@ -57,6 +57,21 @@ def test_run_frequency_bar_json(tmp_path, capsys):
     assert meta["format_version"] == 1 and meta["design"] == "frequency"
 
 
+def test_run_frequency_cage_json(tmp_path, capsys):
+    """``--param cage``: the fish outline moves with a 9-point cage (15 parameters)."""
+    out = tmp_path / "fish"
+    argv = ["run", "frequency", "--shape", "fish", "--length", "0.2", "--param", "cage"]
+    argv += ["--thickness", "0.008", "--targets", "1200,2900,3300", "--mesh-size", "0.02"]
+    assert main([*argv, "--no-sound", "--out", str(out), "--json"]) == 0
+    rep = json.loads(capsys.readouterr().out)
+    assert rep["param"] == "cage" and rep["n_params"] == 15 and rep["modes"] == "all"
+    assert rep["max_rel_error"] < 0.005 and rep["converged"]
+    with np.load(out / "result.npz") as z:
+        assert z["deformed_cage"].shape == z["cage"].shape == (9, 2)
+        assert np.abs(z["deformed_cage"] - z["cage"]).max() > 1e-3
+    assert trimesh.load_mesh(out / "bar.stl").is_watertight
+
+
 def test_run_mass_stand_json(tmp_path, capsys):
     out = tmp_path / "stand"
     code = main(

@@ -1,0 +1,87 @@
+"""A fish-shaped metallophone bar tuned by deforming its outline with a cage (paper Fig. 10, 12).
+
+The fish is cut from 8 mm aluminium plate; a cage of nine control points around it (15 design
+parameters after fixing rigid motion) bends its outline until the first three modes sound
+1200, 2900 and 3300 Hz. The thickness stays constant, so the bar is still laser-cut from plate,
+but the silhouette moves (compare with the thickness parameterization, which keeps it). Writes
+the picture of the rest and tuned outlines with their cages, the STL (mm), the spectrum plot and
+the struck sound.
+
+    python docs/examples/fish_cage.py [--small] [--out DIR]
+
+``--small`` (or ``TORCHFEM_EXAMPLE_SMALL=1``): a coarse mesh (for tests).
+"""
+
+import argparse
+import json
+import os
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+import torch  # noqa: E402
+import trimesh  # noqa: E402
+
+from designs.frequency import FrequencyProblem, run, write_outputs  # noqa: E402
+from fabrication.exporters import export  # noqa: E402
+
+torch.set_default_dtype(torch.float64)
+parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+parser.add_argument("--small", action="store_true", help="coarse mesh")
+parser.add_argument("--out", default="out/fish_cage", help="output folder")
+args = parser.parse_args()
+small = args.small or os.environ.get("TORCHFEM_EXAMPLE_SMALL") == "1"
+out = Path(args.out)
+out.mkdir(parents=True, exist_ok=True)
+
+problem = FrequencyProblem(
+    shape="fish",
+    length=0.2,
+    thickness=0.008,
+    modes="all",  # every elastic mode in order, as in the paper's fish
+    param="cage",
+    cage_points=9,
+    targets=(1200.0, 2900.0, 3300.0),
+    mesh_size=0.02 if small else 0.01,
+)
+result = run(problem)
+bar, alpha = result.bar, result.alpha
+files = write_outputs(out, result)
+V, F = bar.surface(alpha)
+export(trimesh.Trimesh(V * 1000.0, F, process=False), out / "fish.stl")
+s = result.summary()
+print(
+    "achieved "
+    + ", ".join(f"{f:.1f}" for f in result.achieved)
+    + f" Hz (max error {s['max_rel_error']:.2%}, {s['time_s']:.1f} s, "
+    f"{s['n_full_evaluations']} full + {s['n_subspace_evaluations']} subspace evaluations)"
+)
+
+# the rest and the tuned bar with their cages, in millimetres
+fig, ax = plt.subplots(figsize=(7, 4))
+for pts, cage, colour, label in (
+    (bar.points, bar.cage.numpy(), "0.6", "input"),
+    (
+        bar.outline_points(alpha).detach().numpy(),
+        bar.deformed_cage(alpha).detach().numpy(),
+        "tab:orange",
+        "tuned",
+    ),
+):
+    ax.triplot(*(1000 * pts.T), bar.triangles, color=colour, lw=0.4)
+    c = 1000 * np.vstack([cage, cage[:1]])
+    ax.plot(c[:, 0], c[:, 1], "o--", color=colour, lw=1, ms=4, label=f"{label} cage")
+ax.set_aspect("equal")
+ax.set_xlabel("x (mm)")
+ax.set_ylabel("y (mm)")
+ax.legend(loc="upper right", fontsize=8)
+ax.set_title(
+    "fish bar in a 9-point cage: " + ", ".join(f"{f:.0f}" for f in result.achieved) + " Hz"
+)
+fig.tight_layout()
+fig.savefig(out / "cage.png", dpi=120)
+(out / "fish_cage.json").write_text(json.dumps(s, indent=2))
+print(f"wrote {out}/cage.png, fish.stl, {Path(files['sound_wav']).name}")

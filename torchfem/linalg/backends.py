@@ -51,6 +51,10 @@ def available_backends() -> list[str]:
 
 
 _DEPENDENCY = {"pardiso": "pypardiso", "amg": "pyamg", "cholmod": "sksparse"}
+# install hints where the pip name differs from the import name
+_INSTALL_HINT = {
+    "sksparse": "apt-get install libsuitesparse-dev; pip install scikit-sparse==0.4.16",
+}
 
 
 @dataclass
@@ -117,7 +121,7 @@ def factorize(pattern: SparsePattern, values: torch.Tensor, backend: str = "auto
     if name not in available_backends():
         raise TorchFEMError(
             f"solver backend {name!r} needs the package {_DEPENDENCY[name]!r}: "
-            f"pip install {_DEPENDENCY[name]}"
+            + _INSTALL_HINT.get(_DEPENDENCY[name], f"pip install {_DEPENDENCY[name]}")
         )
     return _BACKENDS[name](pattern, values.detach(), **context)
 

@@ -1,6 +1,7 @@
 """Benchmark of material design (Li & Zheng 2022): the bar with 0, 1, 2 extra vertex sets and the
-~12k-hex figure, at full settings. Prints one table row per case: ε_u (ours vs the paper),
-ε_E, regions, ADMM iterations, fidelity evaluations, numeric factorizations and time.
+~12k-hex figure with 0 and 2 extra sets, at full settings. Prints one table row per case: ε_u
+(ours vs the paper), ε_E (eq. 16, a maximum) and the median relative error of E, regions, ADMM
+iterations, fidelity evaluations, numeric factorizations, time and time per factorization.
 
     .venv/bin/python benchmarks/bench_material.py [--cases bar0 bar1 bar2 figure] [--json]
 
@@ -26,6 +27,7 @@ PAPER = {  # eps_u, time_s
     "bar1": (0.0061, 1748.0),
     "bar2": (0.0053, 1179.0),
     "figure": (0.0197, 12952.8),
+    "figure2": (0.0112, 26025.3),  # the paper's Fig. 4(b) has one extra set; ours has two
 }
 # weights used in docs/material.md (the scaled fidelity and E/E_ref)
 WEIGHTS = {"mu": 1e-7, "r_p": 1e-5}
@@ -34,7 +36,7 @@ WEIGHTS = {"mu": 1e-7, "r_p": 1e-5}
 def case(name: str, height: int):
     if name.startswith("bar"):
         return bar_problem(int(name[3:]), **WEIGHTS)
-    return figure_problem(height, **WEIGHTS)
+    return figure_problem(height, extra_sets=2 if name == "figure2" else 0, **WEIGHTS)
 
 
 def main(argv=None) -> int:
@@ -59,12 +61,14 @@ def main(argv=None) -> int:
                 "eps_u": r.eps_u_max,
                 "eps_u_paper": paper_eps,
                 "eps_E": r.eps_E,
+                "median_rel_E": float(((r.E - problem.E_true).abs() / problem.E_true).median()),
                 "n_regions": r.n_regions,
                 "iterations": r.iterations,
                 "evaluations": r.evaluations,
                 "factorizations": r.factorizations,
                 "converged": r.converged,
                 "time_s": r.time_s,
+                "time_per_factorization_s": r.time_s / max(r.factorizations, 1),
                 "time_s_paper": paper_t,
             }
         )
@@ -72,9 +76,11 @@ def main(argv=None) -> int:
             row = rows[-1]
             print(
                 f"{name:7s} cells={row['n_cells']:6d} eps_u={row['eps_u']:.4%} "
-                f"(paper {paper_eps:.2%}) eps_E={row['eps_E']:.2%} regions={row['n_regions']:4d} "
+                f"(paper {paper_eps:.2%}) eps_E={row['eps_E']:.2%} "
+                f"median={row['median_rel_E']:.1%} regions={row['n_regions']:4d} "
                 f"it={row['iterations']:3d} evals={row['evaluations']:5d} "
-                f"fact={row['factorizations']:5d} time={row['time_s']:7.1f}s (paper {paper_t:g}s)",
+                f"fact={row['factorizations']:5d} time={row['time_s']:7.1f}s (paper {paper_t:g}s) "
+                f"{row['time_per_factorization_s'] * 1e3:.0f} ms/fact",
                 flush=True,
             )
     if args.json:

@@ -1,11 +1,13 @@
 """The data term ½ Σ_k ‖S_k u_k(E) − ū_k‖² of eq. (8), differentiable in E through the core's
 adjoint solve: every load case is a right-hand side of one factorization of K(E), and the backward
 solves the adjoint systems with that same factorization.
+
+The optimizers call :meth:`Fidelity.value_and_grad`, which on the CPU runs the direct path of
+:mod:`.direct` (precomputed element matrices, PARDISO analysis once); :meth:`Fidelity.__call__` is
+the torch-differentiable form of the same function (checked against each other in the tests).
 """
 
 from __future__ import annotations
-
-import importlib.util
 
 import numpy as np
 import torch
@@ -13,15 +15,8 @@ import torch
 from torchfem import Elasticity, Isotropic
 from torchfem.errors import TorchFEMError
 
-from . import solver as _solver  # registers the "pardiso-reuse" backend
+from . import direct
 from .problem import Problem
-
-
-def default_backend(device: torch.device) -> str:
-    """``pardiso-reuse`` on CPU when pypardiso is installed, else the core's automatic choice."""
-    if device.type == "cpu" and importlib.util.find_spec("pypardiso") is not None:
-        return _solver.NAME
-    return "auto"
 
 
 class Fidelity:
@@ -34,14 +29,17 @@ class Fidelity:
     Parameters
     ----------
     problem : the :class:`~designs.material.Problem`.
-    backend : linear solver backend; ``"default"`` picks :func:`default_backend`.
+    backend : linear solver backend. ``"default"``: the direct path (:mod:`.direct`) on the
+        CPU when pypardiso is installed, else the core's automatic choice; any other name runs
+        every evaluation through :meth:`__call__` with that core backend.
     need_targets : False only to compute synthetic targets.
     """
 
     def __init__(self, problem: Problem, backend: str = "default", *, need_targets: bool = True):
         mesh = problem.mesh
         self.problem = problem
-        self.backend = default_backend(mesh.device) if backend == "default" else backend
+        use_direct = need_targets and backend == "default" and direct.available(mesh.device)
+        self.backend = "auto" if backend == "default" else backend
         self.model = Elasticity(mesh, Isotropic(E=problem.e_ref, nu=problem.nu))
         self.model.fix(problem.fixed)
         for k, lc in enumerate(problem.load_cases):
@@ -57,14 +55,30 @@ class Fidelity:
             self.u_ref = max(float(t.norm(dim=1).max()) for t in self.targets)
             if self.u_ref == 0:
                 raise TorchFEMError("all target displacements are zero: nothing to match")
+        self.direct = (
+            direct.DirectFidelity(self.model, self.vertices, self.targets, self.u_ref)
+            if use_direct
+            else None
+        )
+
+    @property
+    def factorizations(self) -> int:
+        """Numeric factorizations of the direct path (0 when it is off)."""
+        return 0 if self.direct is None else self.direct.factorizations
 
     @property
     def n_cells(self) -> int:
         return self.problem.mesh.n_cells
 
     def displacements(self, x: torch.Tensor) -> torch.Tensor:
-        """Displacements (n_cases, n_nodes, 3) for scaled moduli ``x`` (n_cells,)."""
+        """Displacements (n_cases, n_nodes, 3) for scaled moduli ``x`` (n_cells,); differentiable
+        unless the direct path serves an ``x`` that needs no gradient."""
         self.evaluations += 1
+        if self.direct is not None and not (torch.is_tensor(x) and x.requires_grad):
+            xn = torch.as_tensor(x).detach().cpu().double().numpy()
+            u = self.direct.displacements(xn)
+            mesh = self.problem.mesh
+            return torch.as_tensor(u, dtype=mesh.dtype, device=mesh.device)
         return self.model.solve(scale=x, backend=self.backend).u
 
     def observed(self, u: torch.Tensor) -> list[torch.Tensor]:
@@ -83,6 +97,9 @@ class Fidelity:
     def value_and_grad(self, x: np.ndarray) -> tuple[float, np.ndarray]:
         """Value and gradient for a numpy ``x`` (scipy's optimizers): one factorization, one
         forward and one adjoint multi-right-hand-side solve."""
+        if self.direct is not None:
+            self.evaluations += 1
+            return self.direct.value_and_grad(np.asarray(x, dtype=np.float64))
         xt = torch.as_tensor(x, dtype=self.problem.mesh.dtype, device=self.problem.mesh.device)
         xt = xt.detach().requires_grad_(True)
         f = self(xt)

@@ -21,7 +21,6 @@ from .adjacency import face_adjacency
 from .fidelity import Fidelity
 from .metrics import Quantization, displacement_errors, modulus_error, quantize
 from .problem import Problem
-from .solver import factorization_count
 
 
 @dataclass(frozen=True)
@@ -35,8 +34,11 @@ class Settings:
     l2_iterations : L-BFGS-B iterations of the L2 problem.
     eps_abs, eps_rel : Boyd et al.'s absolute and relative residual tolerances (the paper's
         1e-2 and 1e-3), on the scaled variable.
+    stationarity : beyond Boyd's residuals, ADMM stops only when the projected gradient of the
+        Lagrangian in x is below this fraction of the fidelity's projected gradient at the start
+        (the E-step is inexact, so small residuals alone can stop ADMM before the data are fit).
     patience : stop after this many ADMM iterations without a new best of
-        max(‖r‖/ε_pri, ‖s‖/ε_dual) (the paper's "long plateau").
+        max(‖r‖/ε_pri, ‖s‖/ε_dual, stationarity ratio) (the paper's "long plateau").
     min_iterations : ADMM iterations before the residual test may stop the run.
     gtol : L-BFGS-B projected-gradient tolerance.
     refit_iterations : L0 only, beyond the paper: after ADMM, fix the regions (the components of
@@ -45,7 +47,8 @@ class Settings:
         sparse support) and makes E exactly piecewise constant.
     region_tol : equality tolerance of the quantization report, relative to E_ref.
     palette : optional printable moduli (Pa) to snap to after the run.
-    backend : linear solver backend (``"default"``: PARDISO with reused analysis on CPU).
+    backend : linear solver backend (``"default"``: the direct PARDISO path on the CPU, see
+        :mod:`designs.material.direct`).
     """
 
     max_iterations: int = 300
@@ -53,10 +56,11 @@ class Settings:
     l2_iterations: int = 1000
     eps_abs: float = 1e-2
     eps_rel: float = 1e-3
+    stationarity: float = 0.05
     patience: int = 30
     min_iterations: int = 2
     gtol: float = 1e-12
-    refit_iterations: int = 100
+    refit_iterations: int = 30
     region_tol: float = 1e-2
     palette: tuple[float, ...] | None = None
     backend: str = "default"
@@ -75,7 +79,7 @@ class Result:
     quantization : distinct values and regions (and palette snap).
     iterations : ADMM iterations (L0) or L-BFGS-B iterations (L2).
     evaluations : fidelity evaluations (each one factorization and two multi-rhs solves).
-    factorizations : numeric factorizations counted by the solver backend (0 if unknown).
+    factorizations : numeric factorizations of the direct path (0 when it is off).
     converged : the residual tolerances (L0) or L-BFGS-B's own test (L2) were met.
     history : per-iteration lists (``objective``, ``fidelity``, ``primal``, ``dual``, …).
     time_s : wall-clock seconds.
@@ -179,7 +183,7 @@ def run(problem: Problem, settings: Settings | None = None, *, callback=None) ->
     eps_u = tuple(displacement_errors(fid.observed(u), fid.targets))
     eps_E = None if problem.E_true is None else modulus_error(E, problem.E_true.to(E))
     q = quantize(E, pairs, settings.region_tol * problem.e_ref, settings.palette, fid)
-    fact = factorization_count(fid.model.assembler.pattern)
+    fact = fid.factorizations
     return Result(
         problem=problem,
         settings=settings,
@@ -224,17 +228,27 @@ def _run_l2(fid, D, x, bounds, problem, settings):
 def _run_l0(fid, D, x, bounds, problem, settings, callback):
     """ADMM in the paper's order: P-step (hard threshold), E-step (L-BFGS-B), λ-step."""
     mu, r_p = problem.mu, problem.r_p
-    n_pairs, n = len(D.i), len(x)
+    n_pairs = len(D.i)
     lam = np.zeros(n_pairs)
     P = D(x)
     history = {
         k: []
-        for k in ("objective", "fidelity", "primal", "dual", "eps_pri", "eps_dual", "nonzeros")
+        for k in (
+            "objective",
+            "fidelity",
+            "primal",
+            "dual",
+            "eps_pri",
+            "eps_dual",
+            "stationarity",
+            "nonzeros",
+        )
     }
     best, since_best, converged, it = np.inf, 0, False, 0
+    pg0 = max(_projected_norm(x, fid.value_and_grad(x)[1], bounds), 1e-300)
     for it in range(1, settings.max_iterations + 1):
         # 1. P-step: closed-form hard threshold (eq. 12)
-        P_old = P
+        Dx_old = D(x)
         P = hard_threshold(D(x) + lam / r_p, mu, r_p)
 
         # 2. E-step: bound-constrained smooth minimization of eq. (13)
@@ -259,15 +273,21 @@ def _run_l0(fid, D, x, bounds, problem, settings, callback):
         r = Dx - P
         lam = lam + r_p * r
 
-        # residuals and tolerances (Boyd et al. §3.3)
+        # residuals and tolerances (Boyd et al. §3.3) for the paper's order: P is updated first
+        # (A = −I), x second (B = D), so the dual residual is r_p Aᵀ B (x − x_old) = −r_p D Δx and
+        # its tolerance scales with ‖Aᵀλ‖ = ‖λ‖ in the p-dimensional space of P.
         primal = float(np.linalg.norm(r))
-        dual = float(np.linalg.norm(r_p * D.T(P - P_old)))
+        dual = float(r_p * np.linalg.norm(Dx - Dx_old))
         eps_pri = np.sqrt(n_pairs) * settings.eps_abs + settings.eps_rel * max(
             float(np.linalg.norm(Dx)), float(np.linalg.norm(P))
         )
-        eps_dual = np.sqrt(n) * settings.eps_abs + settings.eps_rel * float(
-            np.linalg.norm(D.T(lam))
+        eps_dual = np.sqrt(n_pairs) * settings.eps_abs + settings.eps_rel * float(
+            np.linalg.norm(lam)
         )
+        # Boyd's residuals presume an exact E-step; ours stops after inner_iterations, so also
+        # ask for stationarity of the Lagrangian in x: res.jac = ∇f + Dᵀλ_new at the new x,
+        # projected on the box, relative to the fidelity's projected gradient at the start.
+        stationarity = _projected_norm(x, res.jac, bounds) / pg0
         f_val = float(res.fun) - 0.5 * r_p * float(r @ r) - float((lam - r_p * r) @ r)
         history["fidelity"].append(f_val)
         history["objective"].append(f_val + mu * int(np.count_nonzero(P)))
@@ -275,13 +295,15 @@ def _run_l0(fid, D, x, bounds, problem, settings, callback):
         history["dual"].append(dual)
         history["eps_pri"].append(float(eps_pri))
         history["eps_dual"].append(float(eps_dual))
+        history["stationarity"].append(stationarity)
         history["nonzeros"].append(int(np.count_nonzero(P)))
         if callback is not None:
             callback(it, x, {k: v[-1] for k, v in history.items()})
-        if it >= settings.min_iterations and primal <= eps_pri and dual <= eps_dual:
+        stationary = stationarity <= settings.stationarity
+        if it >= settings.min_iterations and primal <= eps_pri and dual <= eps_dual and stationary:
             converged = True
             break
-        score = max(primal / eps_pri, dual / eps_dual)
+        score = max(primal / eps_pri, dual / eps_dual, stationarity / settings.stationarity)
         if score < best * (1 - 1e-3):
             best, since_best = score, 0
         else:
@@ -293,6 +315,11 @@ def _run_l0(fid, D, x, bounds, problem, settings, callback):
         x, f_refit = _refit_regions(fid, D, P, x, bounds, settings)
         history["fidelity_refit"] = [f_refit]
     return x, it, converged, history
+
+
+def _projected_norm(x: np.ndarray, g: np.ndarray, bounds: Bounds) -> float:
+    """‖x − Π(x − g)‖_∞, the projected gradient on the box (0 at a KKT point)."""
+    return float(np.abs(x - np.clip(x - g, bounds.lb, bounds.ub)).max())
 
 
 def _refit_regions(fid, D, P, x, bounds, settings):

@@ -36,7 +36,9 @@ def bar_problem(
     known displacement (Fig. 2): 1 → the cross-section at mid-length, 2 → also the one at a
     quarter of the length. Targets come from our forward solve with the ground truth.
     Bounds 1e5 ≤ E ≤ 1e8 Pa (the paper's 0 ≤ E/1e7 ≤ 10, with a positive floor so K stays
-    definite).
+    definite). The start is E = 1e7 Pa (1 in the paper's scaled variable): the elements near the
+    free end hardly influence the data and stay near their start, so a start at the best uniform
+    fit (3.4e7 Pa, above the true 0.5e7 Pa there) would dominate ε_E (250-430 % instead of 69 %).
     """
     if extra_sets not in (0, 1, 2):
         raise TorchFEMError(f"extra_sets must be 0, 1 or 2, got {extra_sets}")
@@ -60,6 +62,7 @@ def bar_problem(
         E_min=1e5,
         E_max=1e8,
         E_ref=1e7,
+        E_init=1e7,
         regularization=regularization,
         mu=mu,
         r_p=r_p,

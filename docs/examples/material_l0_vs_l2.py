@@ -1,9 +1,11 @@
 """Material design from one force–displacement pair: L0 (few regions) versus L2 (smooth).
 
 A sculpture-like figure carries three materials (3e7, 1e7, 5e7 Pa from top to bottom). A push on
-the forehead deforms it; from the force and the forehead's displacement alone we recover a
+the forehead deforms it; from the force and the displacements of the forehead and of two more
+front vertex sets (chest and knee height, zero force: the paper's Fig. 4 setting) we recover a
 material distribution with L0-regularized ADMM (Li & Zheng 2022) and with L2 smoothing, then show
-the μ/r_p trade-off: larger ratios give fewer regions.
+the μ/r_p trade-off: larger ratios give fewer regions. With the forehead alone the data hardly
+constrain E below the head, and both methods return a nearly uniform figure.
 
 Run ``python docs/examples/material_l0_vs_l2.py`` (``TORCHFEM_EXAMPLE_SMALL=1`` for a quick,
 coarse run). Pictures go to ``docs/images/material_*.png``.
@@ -26,16 +28,15 @@ warnings.simplefilter("ignore", UserWarning)
 torch.set_default_dtype(torch.float64)
 SMALL = os.environ.get("TORCHFEM_EXAMPLE_SMALL") == "1"
 HEIGHT = 20 if SMALL else 32  # cells; 80 gives the ~12k-hex case of benchmarks/bench_material.py
-ADMM = Settings(
-    max_iterations=4 if SMALL else 300, inner_iterations=10, refit_iterations=30 if SMALL else 100
-)
+ADMM = Settings(max_iterations=4 if SMALL else 300, refit_iterations=10 if SMALL else 30)
+EXTRA = 2  # observed vertex sets besides the loaded forehead
 L2 = Settings(l2_iterations=40 if SMALL else 1000)
 OUT = Path(os.environ.get("TORCHFEM_EXAMPLE_OUT", Path(__file__).resolve().parents[1] / "images"))
 OUT.mkdir(parents=True, exist_ok=True)
 
 # --- the two regularizations on the same data ---------------------------------------------------
-l0 = run(figure_problem(HEIGHT, regularization="l0", mu=1e-7, r_p=1e-5), ADMM)
-l2 = run(figure_problem(HEIGHT, regularization="l2", mu=1e-6), L2)
+l0 = run(figure_problem(HEIGHT, regularization="l0", mu=1e-7, r_p=1e-5, extra_sets=EXTRA), ADMM)
+l2 = run(figure_problem(HEIGHT, regularization="l2", mu=1e-6, extra_sets=EXTRA), L2)
 for name, r in (("L0", l0), ("L2", l2)):
     print(
         f"{name}: eps_u = {r.eps_u_max:.3%}, eps_E = {r.eps_E:.1%}, regions = {r.n_regions}, "
@@ -70,7 +71,7 @@ r_p = 1e-5
 ratios = (0.01, 1.0) if SMALL else (0.001, 0.01, 0.1, 1.0)
 counts = []
 for ratio in ratios:
-    r = run(figure_problem(HEIGHT, mu=ratio * r_p, r_p=r_p), ADMM)
+    r = run(figure_problem(HEIGHT, mu=ratio * r_p, r_p=r_p, extra_sets=EXTRA), ADMM)
     counts.append((ratio, r.n_regions, r.eps_u_max))
     print(f"mu/r_p = {ratio:g}: {r.n_regions} regions, eps_u = {r.eps_u_max:.3%}")
 fig, ax = plt.subplots(figsize=(5, 3.5), constrained_layout=True)

@@ -32,8 +32,6 @@ from designs.material import (
     run,
     write_result,
 )
-from designs.material.solver import NAME as REUSE
-from designs.material.solver import factorization_count
 from torchfem import Grid, Mesh
 from torchfem.errors import TorchFEMError
 
@@ -111,21 +109,51 @@ def test_fidelity_is_zero_at_ground_truth_and_best_uniform_is_exact():
     assert Fidelity(q).best_uniform() == pytest.approx(3.7, rel=1e-12)
 
 
-def test_reuse_backend_matches_pardiso_and_recovers_a_stale_factor():
-    from torchfem.linalg import factorize
+@pytest.mark.parametrize("as_mesh", [False, True])
+def test_direct_path_matches_torch_autograd(as_mesh):
+    """The optimizers' direct path (precomputed K_e⁰, PARDISO analysis once) against the torch
+    path through the core's adjoint solve (SuperLU): value, gradient and displacements, on a
+    Grid (one shared element matrix) and on a general mesh (one matrix per cell)."""
+    pytest.importorskip("pypardiso")
+    grid = Grid((3, 2, 2), cell_size=(1.0, 0.5, 0.7))
+    mesh = Mesh(grid.nodes * torch.tensor([1.0, 1.0, 1.3]), grid.cells) if as_mesh else grid
+    end = mesh.select_nodes(lambda x: x[:, 0] > 3 - 1e-9)
+    mid = mesh.select_nodes(lambda x: (x[:, 0] - 1.0).abs() < 1e-9)
+    f1 = torch.tensor([[0.0, 0.0, -1.0]]).expand(len(end), 3).clone()
+    f2 = torch.tensor([[0.0, 0.5, 0.0]]).expand(len(end), 3).clone()
+    p = Problem(
+        mesh=mesh,
+        fixed=mesh.select_nodes(lambda x: x[:, 0] < 1e-9),
+        load_cases=(LoadCase(end, f1, torch.cat([end, mid])), LoadCase(end, f2, end)),
+        E_min=0.1,
+        E_max=10.0,
+        E_ref=1.0,
+    ).with_synthetic_targets(torch.linspace(1.0, 3.0, 12))
+    fast, ref = Fidelity(p), Fidelity(p, backend="splu")
+    assert fast.direct is not None and ref.direct is None
+    x = np.random.default_rng(1).uniform(0.5, 4.0, 12)
+    f_fast, g_fast = fast.value_and_grad(x)
+    f_ref, g_ref = ref.value_and_grad(x)
+    assert f_fast == pytest.approx(f_ref, rel=1e-10)
+    np.testing.assert_allclose(g_fast, g_ref, rtol=1e-8, atol=1e-12 * np.abs(g_ref).max())
+    torch.testing.assert_close(
+        fast.displacements(torch.tensor(x)), ref.displacements(torch.tensor(x))
+    )
+    # the same x again is served from the cache: no new factorization
+    n = fast.factorizations
+    fast.value_and_grad(x)
+    assert fast.factorizations == n
 
-    p = tiny_problem()
-    asm = Fidelity(p).model.assembler
-    Ke = Fidelity(p).model.element_stiffness()
-    v1, v2 = asm.values(Ke), asm.values(Ke * torch.tensor([1.0, 2.0, 3.0])[:, None, None])
-    b = torch.rand(asm.n_free, 2)
-    before = factorization_count(asm.pattern)
-    s1 = factorize(asm.pattern, v1, REUSE)
-    s2 = factorize(asm.pattern, v2, REUSE)  # replaces s1's numeric factor
-    ref1, ref2 = factorize(asm.pattern, v1, "splu"), factorize(asm.pattern, v2, "splu")
-    torch.testing.assert_close(s2.solve(b), ref2.solve(b))
-    torch.testing.assert_close(s1.solve(b), ref1.solve(b))  # refactors transparently
-    assert factorization_count(asm.pattern) == before + 3
+
+def test_projected_gradient_norm_closed_form():
+    from scipy.optimize import Bounds
+
+    from designs.material.optimize import _projected_norm
+
+    b = Bounds(np.zeros(3), np.ones(3))
+    # interior: the gradient itself; at a bound with the gradient pushing out: 0
+    assert _projected_norm(np.array([0.5, 0.0, 1.0]), np.array([0.2, 0.3, -0.4]), b) == 0.2
+    assert _projected_norm(np.array([0.5, 0.0, 1.0]), np.array([0.0, -0.3, 0.0]), b) == 0.3
 
 
 # ---------------------------------------------------------------------------- ADMM pieces
@@ -209,7 +237,7 @@ def test_bar_geometry_and_ground_truth():
 @pytest.mark.parametrize("extra", [0, 1, 2])
 def test_bar_reaches_paper_eps_u_with_reduced_iterations(extra):
     r = run(
-        bar_problem(extra), Settings(max_iterations=10, inner_iterations=10, refit_iterations=100)
+        bar_problem(extra), Settings(max_iterations=10, inner_iterations=10, refit_iterations=60)
     )
     assert r.eps_u_max <= PAPER_EPS_U[extra]
     assert r.eps_E is not None and np.isfinite(r.eps_E)
@@ -226,7 +254,7 @@ def test_bar_full_settings(extra):
 def test_l0_gives_fewer_regions_than_l2_on_three_materials():
     p0 = figure_problem(20, mu=1e-6, r_p=1e-5)
     p2 = figure_problem(20, regularization="l2", mu=1e-6)
-    r0 = run(p0, Settings(max_iterations=8, inner_iterations=10, refit_iterations=50))
+    r0 = run(p0, Settings(max_iterations=8, inner_iterations=10, refit_iterations=30))
     r2 = run(p2, Settings(l2_iterations=80))
     assert r0.n_regions < r2.n_regions
     assert r0.eps_u_max < 0.05

@@ -1,0 +1,240 @@
+"""The fidelity's hot path on the CPU: K(x) = Σ_e x_e K_e⁰ assembled by one sparse product and
+factorized by PARDISO with its symbolic analysis done once.
+
+Material design evaluates the fidelity hundreds of times on one mesh, and only the per-element
+scale x changes. The element matrices K_e⁰ (unit modulus) are therefore computed once and folded
+into a sparse map ``P`` (nnz_upper, n_cells) from x to the upper-triangle CSR values of K on the
+free dofs, so assembly is ``P @ x`` and the gradient of λᵀK(x)u is ``Pᵀ w`` with w the pairwise
+products of λ and u on the pattern. PARDISO's fill-reducing ordering depends on the pattern only,
+so it is computed once (phase 11) and every new x costs one numeric factorization (phase 22).
+This replaces the torch autograd path (:meth:`Fidelity.__call__`), which gives the same numbers
+with a fresh assembly, analysis and graph per call.
+"""
+
+from __future__ import annotations
+
+import weakref
+
+import numpy as np
+import scipy.sparse as sp
+import torch
+
+from torchfem import Elasticity
+from torchfem.errors import UnderConstrainedError
+
+
+class LinearStiffness:
+    """K(x) = Σ_e x_e K_e⁰ restricted to the free dofs, as upper-triangle CSR values ``P @ x``.
+
+    Parameters
+    ----------
+    model : the :class:`~torchfem.Elasticity` model with unit scale (its material is E_ref) and
+        its supports set.
+
+    Attributes
+    ----------
+    n : number of free dofs; ``free_dofs`` (n,) their global indices.
+    indptr, indices : CSR structure (sorted) of the upper triangle of K on free dofs.
+    cell_dofs : (n_cells, kd) free-dof index per cell entry, n for a fixed dof.
+    P : (nnz, n_cells) sparse map from the scale x to the CSR values.
+    Ke0 : (kd, kd) element matrix shared by all cells (a Grid) or (n_cells, kd, kd).
+    """
+
+    def __init__(self, model: Elasticity):
+        mesh = model.mesh
+        free = (~model.fixed).cpu()
+        self.free_dofs = torch.nonzero(free).reshape(-1).numpy()
+        n = self.n = len(self.free_dofs)
+        self.n_dofs = len(free)
+        index = torch.full(free.shape, -1, dtype=torch.long)
+        index[free] = torch.arange(n)
+        Ke0 = model.element_stiffness().detach().cpu()  # (m, kd, kd) at unit scale
+        m, kd, _ = Ke0.shape
+        local = index[mesh.cell_dofs.cpu()]  # (m, kd) reduced dof or -1
+        r = local[:, :, None].expand(m, kd, kd)
+        c = local[:, None, :].expand(m, kd, kd)
+        keep = ((r >= 0) & (c >= 0) & (r <= c)).reshape(-1)
+        key = (r.reshape(-1) * n + c.reshape(-1))[keep]
+        unique, slot = torch.unique(key, return_inverse=True)  # sorted: row-major CSR order
+        del key
+        rows, cols = unique // n, unique % n
+        counts = torch.bincount(rows, minlength=n)
+        self.indptr = np.concatenate([[0], np.cumsum(counts.numpy())]).astype(np.int32)
+        self.indices = cols.numpy().astype(np.int32)
+        cell = torch.arange(m).repeat_interleave(kd * kd)[keep]
+        vals = Ke0.reshape(-1)[keep].numpy()
+        # duplicates (one dof pair in several cells of one slot) are summed by the COO -> CSR step
+        self.P = sp.csr_matrix(
+            (vals, (slot.numpy(), cell.numpy())), shape=(len(unique), m), dtype=np.float64
+        )
+        self.nnz = len(unique)
+        # for the gradient: reduced dof per cell entry, fixed dofs -> a zero row at index n
+        self.cell_dofs = torch.where(local >= 0, local, n).numpy()
+        shared = bool(torch.equal(Ke0, Ke0[:1].expand_as(Ke0)))  # a Grid's single matrix
+        self.Ke0 = Ke0[0].numpy().copy() if shared else Ke0.contiguous().numpy()
+
+    def matrix(self, x: np.ndarray) -> sp.csr_matrix:
+        """The upper triangle of K(x) on free dofs, (n, n) CSR with sorted indices."""
+        A = sp.csr_matrix((self.P @ x, self.indices, self.indptr), shape=(self.n, self.n))
+        A.has_sorted_indices = True
+        return A
+
+    def bilinear_grad(self, lam: np.ndarray, u: np.ndarray) -> np.ndarray:
+        """∂/∂x of Σ_k λ_kᵀ K(x) u_k, i.e. (Σ_k λ_{k,e}ᵀ K_e⁰ u_{k,e})_e, for (n, k) ``lam``, ``u``
+        on free dofs: gathered per cell (fixed dofs read 0) and contracted with K_e⁰."""
+        k = u.shape[1]
+        pad = np.zeros((1, k))
+        Ue = np.concatenate([u, pad])[self.cell_dofs]  # (m, kd, k)
+        Le = np.concatenate([lam, pad])[self.cell_dofs]
+        if self.Ke0.ndim == 2:  # one matrix shared by all cells (a Grid)
+            KU = np.einsum("ab,mbk->mak", self.Ke0, Ue)
+        else:
+            KU = np.einsum("mab,mbk->mak", self.Ke0, Ue)
+        return np.einsum("mak,mak->m", Le, KU)
+
+
+# Below this many unknowns PARDISO runs single-threaded: on a small system its threads spend more
+# time waiting for each other (and for a busy machine's cores) than computing; measured on the
+# 2-core machine, a 2.5k-dof factorization took 8 ms on one thread and 25-130 ms on two.
+SERIAL_BELOW = 20_000
+
+
+class PardisoFactor:
+    """PARDISO (symmetric positive definite) for the matrices of one :class:`LinearStiffness`:
+    the symbolic analysis once, a numeric factorization per new matrix.
+
+    Parameters
+    ----------
+    n : number of unknowns; below :data:`SERIAL_BELOW` MKL runs on one thread during the calls.
+    """
+
+    def __init__(self, n: int):
+        from pypardiso import PyPardisoSolver
+
+        from torchfem.linalg.backends import _locate_mkl
+
+        _locate_mkl()
+        self.ps = PyPardisoSolver(mtype=2)
+        self.threads = 1 if n < SERIAL_BELOW else 0  # 0: MKL's own choice
+        self.ps.set_iparm(1, 1)  # use the iparm values below, not defaults
+        # fill-reducing ordering: minimum degree on small systems (the bar's factor: 40 Mflop
+        # against 69 with METIS), parallel nested dissection (METIS) on large ones
+        self.ps.set_iparm(2, 0 if self.threads == 1 else 3)
+        self.analysed = False
+        self.factorizations = 0
+        self.A = None
+        weakref.finalize(self, self.ps.free_memory, True)
+
+    def _call(self, phase: int, A, b):
+        self.ps.set_phase(phase)
+        if not self.threads:
+            return self.ps._call_pardiso(A, b)
+        # a thread-local MKL setting, restored after the call (0 = back to the global one)
+        previous = self.ps.libmkl.MKL_Set_Num_Threads_Local(self.threads)
+        try:
+            return self.ps._call_pardiso(A, b)
+        finally:
+            self.ps.libmkl.MKL_Set_Num_Threads_Local(previous)
+
+    def factor(self, A: sp.csr_matrix) -> None:
+        zero = np.zeros((A.shape[0], 1))
+        try:
+            if not self.analysed:
+                self._call(11, A, zero)
+                self.analysed = True
+            self._call(22, A, zero)
+        except Exception as exc:  # pypardiso raises on non-positive pivots
+            raise UnderConstrainedError(f"PARDISO factorization failed: {exc}") from None
+        self.A = A
+        self.factorizations += 1
+
+    def solve(self, b: np.ndarray) -> np.ndarray:
+        """K⁻¹ b for (n, k) ``b`` with the current factor."""
+        x = self._call(33, self.A, np.asfortranarray(b))
+        if not np.isfinite(x).all():
+            raise UnderConstrainedError("PARDISO solve produced non-finite values")
+        return x
+
+
+class DirectFidelity:
+    """½ Σ_k ‖(S_k u_k − ū_k)/u_ref‖² and its gradient in x for numpy ``x`` (n_cells,): one
+    numeric factorization, one forward and one adjoint solve with all load cases as columns.
+
+    Parameters
+    ----------
+    model : the :class:`~torchfem.Elasticity` model (unit scale = E_ref, forces per case).
+    vertices : per case (c_k,) observed vertex indices.
+    targets : per case (c_k, 3) target displacements, or None (displacements only).
+    u_ref : the fidelity's length scale.
+    """
+
+    def __init__(self, model: Elasticity, vertices, targets, u_ref: float):
+        # rigid-body modes left free give a singular K that PARDISO need not detect (it depends
+        # on the pivot order), so check the supports up front, as the core's solve does
+        model.check_constraints_once()
+        self.K = LinearStiffness(model)
+        self.factor = PardisoFactor(self.K.n)
+        self.dim = model.dim
+        self.n_nodes = model.mesh.n_nodes
+        F = model.forces.detach().cpu().numpy()  # (n_cases, n_dofs)
+        self.b = np.asfortranarray(F[:, self.K.free_dofs].T)  # (n, n_cases)
+        index = np.full(self.K.n_dofs, -1)
+        index[self.K.free_dofs] = np.arange(self.K.n)
+        d = self.dim
+        self.obs = []  # per case: (c_k·d,) reduced dof (−1: fixed, displacement 0)
+        for v in vertices:
+            dofs = v.cpu().numpy()[:, None] * d + np.arange(d)
+            self.obs.append(index[dofs.reshape(-1)])
+        self.targets = (
+            None if targets is None else [t.detach().cpu().numpy().reshape(-1) for t in targets]
+        )
+        self.u_ref = u_ref
+        self._x = None  # the x of the current factor and solution
+        self._u = None
+        self._cache = None  # (x bytes, value, gradient) of the last evaluation
+
+    @property
+    def factorizations(self) -> int:
+        return self.factor.factorizations
+
+    def _prepare(self, x: np.ndarray) -> np.ndarray:
+        """Factor K(x) and solve the load cases, unless x is the current point."""
+        if self._x is None or not np.array_equal(x, self._x):
+            self.factor.factor(self.K.matrix(x))
+            self._u = self.factor.solve(self.b)
+            self._x = x.copy()
+        return self._u
+
+    def displacements(self, x: np.ndarray) -> np.ndarray:
+        """Full displacements (n_cases, n_nodes, dim) for the scale ``x``."""
+        u = self._prepare(np.asarray(x, dtype=np.float64))
+        full = np.zeros((u.shape[1], self.K.n_dofs))
+        full[:, self.K.free_dofs] = u.T
+        return full.reshape(u.shape[1], self.n_nodes, self.dim)
+
+    def value_and_grad(self, x: np.ndarray) -> tuple[float, np.ndarray]:
+        x = np.asarray(x, dtype=np.float64)
+        key = x.tobytes()
+        if self._cache is not None and self._cache[0] == key:
+            return self._cache[1], self._cache[2].copy()
+        u = self._prepare(x)
+        adj = np.zeros_like(u)
+        value = 0.0
+        for k, (idx, t) in enumerate(zip(self.obs, self.targets, strict=True)):
+            moving = idx >= 0
+            s = np.zeros(len(idx))
+            s[moving] = u[idx[moving], k]
+            r = (s - t) / self.u_ref
+            value += 0.5 * float(r @ r)
+            np.add.at(adj[:, k], idx[moving], r[moving] / self.u_ref)
+        lam = self.factor.solve(adj)
+        grad = -self.K.bilinear_grad(lam, u)
+        self._cache = (key, value, grad)
+        return value, grad.copy()
+
+
+def available(device: torch.device) -> bool:
+    """Whether the direct path runs here: CPU tensors and pypardiso installed."""
+    import importlib.util
+
+    return device.type == "cpu" and importlib.util.find_spec("pypardiso") is not None

@@ -44,15 +44,19 @@ def test_small_cantilever_matches_top3d():
 
 @pytest.mark.slow
 def test_top3d_cantilever_60x20x4():
-    """Measured: top3d never reaches change <= 0.01 and stops at its 200-iteration cap with
-    c = 2416.75; ours crosses 0.01 at iteration 198 with c = 2416.84. The histories agree to
-    3.5e-8 over the first 25 iterations; the late, oscillating phase amplifies round-off to
-    6e-4. Same compliance to 4 significant digits, iteration counts 2 apart."""
+    """Measured (200 iterations each): the port stops at its 200-iteration cap with SuperLU
+    (c = 2416.754) and with PARDISO (c = 2416.690); ours runs to the cap with SuperLU
+    (c = 2416.719) and stops at 199 with PARDISO (c = 2416.748, change 0.00989 against the port's
+    0.01023). The histories agree to 2e-11 over the first 40 iterations; from iteration ~45 the
+    oscillating phase amplifies round-off, and the port against itself (SuperLU vs PARDISO)
+    deviates by 1.8e-4, ours against it by 7.5e-4 (an earlier PARDISO run of ours stopped at
+    198). So the iteration count is fixed only to within that round-off spread (±2), and the
+    compliance to 4 significant digits."""
     ours = run(cantilever(60, 20, 4), progress=False, plot=False)
     x3d, ref = top3d(60, 20, 4, 0.3, 3.0, 1.5, solve=pypardiso.spsolve)
     assert abs(ours.summary["iterations"] - len(ref["compliance"])) <= 2
     c, c_ref = ours.summary["compliance"], ref["compliance"][-1]
     assert f"{c:.4g}" == f"{c_ref:.4g}"
     k = min(len(ref["compliance"]), ours.summary["iterations"])
-    np.testing.assert_allclose(ours.history["compliance"][:25], ref["compliance"][:25], rtol=1e-7)
+    np.testing.assert_allclose(ours.history["compliance"][:40], ref["compliance"][:40], rtol=1e-9)
     np.testing.assert_allclose(ours.history["compliance"][:k], ref["compliance"][:k], rtol=1e-3)

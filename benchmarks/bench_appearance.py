@@ -36,16 +36,25 @@ CASES = {
 }
 
 
+def _progress(d: dict) -> None:
+    print(
+        f"level {d['level']} it {d['iteration']}: C/Cmax {d['compliance_ratio']:.3f} "
+        f"V {d['volume']:.3f} inner {d['inner']} {d['step_s']:.1f} s",
+        file=sys.stderr,
+        flush=True,
+    )
+
+
 def bench(case: str, device=None) -> dict:
     nelx, nely, kind, px, feature, caps, paper_s, paper_it = CASES[case]
     problem = builtin_problem("bridge", nelx=nelx, nely=nely)
     exemplar = make_exemplar(kind, size=(px, px), seed=0, feature=feature)
     settings = AppearanceSettings(alpha=1.2, iterations=caps, copt_iterations=(60, 30, 15))
-    t0 = time.perf_counter()
-    res = run(problem, exemplar, settings, device=device)
-    wall = time.perf_counter() - t0
+    t0, cpu0 = time.perf_counter(), time.process_time()
+    res = run(problem, exemplar, settings, device=device, progress=_progress)
+    wall, cpu = time.perf_counter() - t0, time.process_time() - cpu0
     t = res.timings
-    appearance_phase = wall - t["c_opt_s"]
+    appearance_phase = wall - t["c_opt_s"] - t["measure_s"]
     return {
         "case": case,
         "cells": nelx * nely,
@@ -58,7 +67,11 @@ def bench(case: str, device=None) -> dict:
         "matching_s": t["matching_s"],
         "appearance_s": t["appearance_s"],
         "optimizer_s": t["optimizer_s"],
+        "measure_s": t["measure_s"],
         "total_s": wall,
+        # CPU seconds of this process: on a loaded machine, the better estimate of an idle
+        # machine's wall time with one thread
+        "cpu_s": cpu,
         "compliance_ratio": res.compliance_ratio,
         "paper_s": paper_s,
         "paper_iterations": paper_it,
@@ -80,14 +93,16 @@ def main() -> None:
         print(json.dumps(rows, indent=1))
         return
     head = "| case | cells | iters | appearance phase s | FEM | matching | energy | optimizer |"
-    print(head + " C_opt s | C/C_opt | paper |")
-    print("|" + "---|" * 11)
+    print(head + " C_opt s | final measure s | total s (CPU s) | C/C_opt | paper |")
+    print("|" + "---|" * 13)
     for r in rows:
         paper = f"{r['paper_s']} s / {r['paper_iterations']} it" if r["paper_s"] else "-"
         print(
             f"| {r['case']} | {r['cells']} | {r['iterations']} | {r['appearance_phase_s']:.1f} | "
             f"{r['fem_s']:.1f} | {r['matching_s']:.1f} | {r['appearance_s']:.1f} | "
-            f"{r['optimizer_s']:.1f} | {r['c_opt_s']:.1f} | {r['compliance_ratio']:.4f} | {paper} |"
+            f"{r['optimizer_s']:.1f} | {r['c_opt_s']:.1f} | {r['measure_s']:.1f} | "
+            f"{r['total_s']:.1f} ({r['cpu_s']:.1f}) | "
+            f"{r['compliance_ratio']:.4f} | {paper} |"
         )
 
 

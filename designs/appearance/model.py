@@ -171,10 +171,37 @@ class LevelModel:
         return simp(x_full, p.penal, E0=p.E0, E_min=p.E_min)
 
     def compliance(self, x_full: torch.Tensor, filtered: bool = True) -> torch.Tensor:
-        """Compliance ``fᵀu`` (scalar), with Sigmund's sensitivity filter on its gradient."""
+        """Compliance ``fᵀu`` (scalar), with Sigmund's sensitivity filter on its gradient.
+
+        The solve runs without autograd and is cached: GCMMA evaluates the accepted point of
+        one step without gradients (its conservativeness check) and again with gradients at
+        the start of the next, so the second evaluation costs no solve. With ``K u = f`` fixed,
+        ``2 fᵀu − uᵀK(x)u`` has the value ``fᵀu`` and the gradient ``2 uᵀ∂f/∂x − uᵀ∂K/∂x u``,
+        which is the compliance's (self-adjoint: the adjoint state is ``u`` itself).
+        """
         xs = self.sens(x_full) if filtered else x_full
-        sol = self.fe.solve(self.stiffness(xs), forces=self.forces(xs))
-        return sol.compliance()
+        E, f = self.stiffness(xs), self.forces(xs)
+        u = self._displacements(E.detach(), f.detach())
+        if not (torch.is_grad_enabled() and (E.requires_grad or f.requires_grad)):
+            return (f.detach() * u).sum()
+        ue = u[self.grid.cell_dofs]  # (n_cells, 8)
+        energy = ((ue @ self._k0) * ue).sum(1)  # u_eᵀ K0 u_e per cell
+        return 2 * (f * u).sum() - (E * energy).sum()
+
+    def _displacements(self, E: torch.Tensor, f: torch.Tensor) -> torch.Tensor:
+        """Nodal displacements (n_dofs,) for stiffness scales E and loads f, cached."""
+        cache = getattr(self, "_cache", None)
+        if cache is not None and torch.equal(cache[0], E) and torch.equal(cache[1], f):
+            return cache[2]
+        with torch.no_grad():
+            u = self.fe.solve(E, forces=f).u.reshape(-1)
+        self._cache = (E.clone(), f.clone(), u)
+        return u
+
+    @property
+    def _k0(self) -> torch.Tensor:
+        """The element stiffness matrix shared by every cell (8, 8)."""
+        return self.fe.element_stiffness()[0]
 
     def volume(self, x_full: torch.Tensor) -> torch.Tensor:
         """Volume fraction of the whole domain (passive cells included)."""

@@ -128,7 +128,8 @@ class AppearanceResult:
     ``history`` holds per-iteration lists (all levels, in order): ``level``, ``appearance``
     (eq. 2), ``compliance``, ``compliance_ratio`` (C / C_max of the level), ``volume``,
     ``grad_ratio`` (‖∇A‖ / ‖A‖). ``timings`` holds seconds: ``c_opt_s``, ``fem_s``,
-    ``matching_s``, ``appearance_s``, ``optimizer_s``, ``total_s``.
+    ``matching_s``, ``appearance_s``, ``optimizer_s``, ``measure_s`` (the final energies of the
+    result and of the C_opt shape), ``total_s``.
     """
 
     problem: AppearanceProblem
@@ -203,7 +204,8 @@ def compliance_optimum(
     tol: float = 0.01,
     move: float = 0.2,
 ):
-    """Plain SIMP on one level: ``min C(x)`` s.t. the volume bounds, by MMA from ``x0_full``.
+    """Plain SIMP on one level: ``min C(x)`` s.t. the volume bounds, by MMA from ``x0_full``,
+    with Sigmund's sensitivity filter (not under self-weight, where it diverges).
 
     Returns
     -------
@@ -216,10 +218,13 @@ def compliance_optimum(
         c0 = float(model.compliance(model.full(xd)))
     opt = MMA([xd], lower=0.0, upper=1.0, move=move)
     S = model.copies
+    # Sigmund's filter assumes ∂C/∂x <= 0; under self-weight the sign is mixed and the filtered
+    # step diverges (32x16 arch: fine-level C 1.3e8 with it, 3.5e4 without)
+    filtered = model.problem.self_weight == 0
 
     def closure():
         xf = model.full(xd)
-        return model.compliance(xf) / (c0 * S), model.volume_constraints(xf)
+        return model.compliance(xf, filtered=filtered) / (c0 * S), model.volume_constraints(xf)
 
     done = 0
     for _ in range(iterations):
@@ -478,6 +483,7 @@ def run(
     # ---- final measurements on the finest level
     fine = models[-1]
     index = ExemplarIndex(exemplars[-1], settings.delta)
+    t_measure = time.perf_counter()
     with torch.no_grad():
         x_final = x_prev
         C_final = float(fine.compliance(x_final, filtered=False))
@@ -488,7 +494,10 @@ def run(
             x_opt.reshape(fine.shape), index,
             random_matches(fine.grid.n_cells, index, gen), settings, gen, passes=4,
         )  # fmt: skip
-    timings = dict(clock.t, c_opt_s=c_opt_time, total_s=time.perf_counter() - t_start)
+    measure_s = time.perf_counter() - t_measure
+    timings = dict(
+        clock.t, c_opt_s=c_opt_time, measure_s=measure_s, total_s=time.perf_counter() - t_start
+    )
     anchors = _anchor_cells(fine)
     return AppearanceResult(
         problem=problem,

@@ -288,6 +288,36 @@ def test_self_weight_loads_and_gradient():
     assert float(m.stiffness(torch.tensor([0.1]))) == pytest.approx(0.1 * 0.25**2, rel=1e-6)
 
 
+@pytest.mark.parametrize("name", ["bridge", "arch_selfweight"])
+def test_cached_compliance_equals_the_adjoint_solve_and_reuses_its_solve(name, monkeypatch):
+    """The level model's compliance (one cached solve, energy surrogate for the gradient)
+    against autograd through :meth:`Elasticity.solve`; a second call at the same densities
+    (GCMMA's accepted point, then the next step's gradient) does not solve again."""
+    p = builtin_problem(name, nelx=16, nely=8)
+    m = LevelModel(p, (16, 8))
+    x = (torch.rand(m.n_design, dtype=torch.float64) * 0.8 + 0.1).requires_grad_(True)
+    for filtered in (False, True):
+        xs = m.sens(m.full(x)) if filtered else m.full(x)
+        ref = m.fe.solve(m.stiffness(xs), forces=m.forces(xs)).compliance()
+        (g_ref,) = torch.autograd.grad(ref, x)
+        with torch.no_grad():
+            c0 = m.compliance(m.full(x), filtered=filtered)
+        calls, solve = [], m.fe.solve
+
+        def counted(*a, calls=calls, solve=solve, **k):
+            calls.append(1)
+            return solve(*a, **k)
+
+        monkeypatch.setattr(m.fe, "solve", counted)
+        c = m.compliance(m.full(x), filtered=filtered)
+        (g,) = torch.autograd.grad(c, x)
+        monkeypatch.setattr(m.fe, "solve", solve)
+        assert calls == []
+        torch.testing.assert_close(c.detach(), ref.detach(), rtol=1e-12, atol=0)
+        torch.testing.assert_close(c0, ref.detach(), rtol=1e-12, atol=0)
+        torch.testing.assert_close(g, g_ref, rtol=1e-10, atol=1e-12 * float(g_ref.abs().max()))
+
+
 @pytest.mark.parametrize(
     "name", ["bridge", "bridge_symmetric", "shelf", "phone_stand", "arch_selfweight"]
 )
@@ -301,3 +331,16 @@ def test_builtin_scenarios_discretize_on_every_level(name):
         assert np.isfinite(C) and C > 0
         if p.passive_solid:
             assert bool(m.passive_solid.any())
+
+
+def test_self_weight_c_opt_is_consistent_across_levels():
+    """Under self-weight ∂C/∂x changes sign and Sigmund's filter made the fine level's SIMP
+    diverge (C_opt 1.3e8 against 3.9e4 on the coarse level); unfiltered, the levels agree."""
+    from designs.appearance import compliance_reference
+
+    p = builtin_problem("arch_selfweight", nelx=32, nely=16)
+    s = AppearanceSettings(delta=2, levels=2, iterations=(6, 3), copt_iterations=(20, 10))
+    ref = compliance_reference(p, s)
+    coarse, fine = ref.c_opt_per_level
+    assert 0.5 < fine / coarse < 2.0, ref.c_opt_per_level
+    assert float(ref.density.mean()) >= p.vmin * (1 - 1e-2)

@@ -3,6 +3,7 @@ directory and its files, the CLI and the docs example."""
 
 import json
 import os
+import re
 import subprocess
 import sys
 from dataclasses import replace
@@ -29,10 +30,11 @@ TINY = AppearanceSettings(delta=2, levels=2, iterations=(4, 2), copt_iterations=
 @pytest.mark.slow
 def test_alpha_sweep_respects_the_bound_and_trades_compliance_for_appearance():
     """Paper Fig. 6: α = 1.0, 1.2, 1.5, 2.0 on one bridge. Every result satisfies
-    C <= α C_opt (1 + 1e-3), and the appearance energy decreases as α grows: strictly while the
-    compliance bound is active; once a run no longer uses its budget (C < 0.98 α C_opt, measured
-    here at α = 1.5: C/C_opt = 1.44), a larger α cannot help and the energy may only stay within
-    2 % (measured 586 -> 591). Measured energies: 1218, 679, 586, 591; C_opt shape 1543."""
+    C <= α C_opt (1 + 1e-3), and the appearance energy decreases strictly as α grows.
+    Measured: C/C_opt 0.996, 1.195, 1.472, 1.975; A = 942, 687, 648, 574; C_opt shape 1539.
+    (With the barrier subproblem solver the α = 1.5 run stopped at C/C_opt = 1.44 and α = 2
+    came out 1 % worse; with the exact dual subproblem solution each run uses its budget. The
+    values are path dependent at the 10 % level, the ordering is not.)"""
     problem = builtin_problem("bridge", nelx=48, nely=24)
     exemplar = make_exemplar("cells", size=(64, 64), feature=10)
     settings = AppearanceSettings(delta=2, iterations=(20, 10, 5), copt_iterations=(40, 20, 10))
@@ -44,13 +46,8 @@ def test_alpha_sweep_respects_the_bound_and_trades_compliance_for_appearance():
         assert res.volume_fraction <= problem.vmax * (1 + 2e-3)
         runs.append(res)
     energies = [r.appearance_energy for r in runs]
-    for a, b in zip(runs, runs[1:], strict=False):
-        active = a.compliance >= 0.98 * a.c_max
-        if active:
-            assert b.appearance_energy < a.appearance_energy, energies
-        else:
-            assert b.appearance_energy <= 1.02 * a.appearance_energy, energies
-    assert energies[-1] < 0.7 * energies[0], energies
+    assert all(b < a for a, b in zip(energies, energies[1:], strict=False)), energies
+    assert energies[-1] < 0.8 * energies[0], energies
     assert energies[1] < runs[0].appearance_energy_c_opt, energies
 
 
@@ -148,3 +145,20 @@ def test_weighted_sum_example_runs_small(tmp_path):
     )  # fmt: skip
     assert p.returncode == 0, p.stderr
     assert out.read_bytes()[:4] == b"\x89PNG"
+
+
+@pytest.mark.slow
+def test_scenarios_example_runs_small(tmp_path):
+    """Paper Figs. 7, 10-12: symmetric bridge, shelf, phone stand and self-weight arch, two
+    exemplars each; the script prints C/C_opt per run and writes the panel."""
+    env = dict(os.environ, TORCHFEM_EXAMPLE_SMALL="1")
+    script = ROOT / "docs" / "examples" / "appearance_scenarios.py"
+    out = tmp_path / "scenarios.png"
+    p = subprocess.run(
+        [sys.executable, str(script), "--out", str(out)],
+        env=env, cwd=ROOT, capture_output=True, text=True, timeout=1200,
+    )  # fmt: skip
+    assert p.returncode == 0, p.stderr
+    assert out.read_bytes()[:4] == b"\x89PNG"
+    ratios = [float(v) for v in re.findall(r"C/C_opt ([0-9.]+)", p.stdout)]
+    assert len(ratios) == 8 and max(ratios) <= 1.2 * (1 + 2e-3), p.stdout

@@ -11,7 +11,7 @@
   (Musialski et al. 2016), with full-space Levenberg–Marquardt and BFGS for comparison.
 """
 
-from .mma import GCMMA, MMA, kkt_residual, subsolv
+from .mma import GCMMA, MMA, dual_subsolv, kkt_residual, primal_dual_subsolv, subsolv
 from .oc import OC, oc_update
 from .subspace import SubspaceResult, diagonal_dominance, least_norm_basis, minimize_properties
 
@@ -21,9 +21,11 @@ __all__ = [
     "OC",
     "SubspaceResult",
     "diagonal_dominance",
+    "dual_subsolv",
     "kkt_residual",
     "least_norm_basis",
     "minimize_properties",
     "oc_update",
+    "primal_dual_subsolv",
     "subsolv",
 ]

@@ -1,0 +1,81 @@
+"""The scenarios of paper 001 (Figs. 7, 10, 11, 12), each with two exemplars.
+
+Bridge (symmetric, Fig. 10), shelf (Fig. 11), phone stand (Fig. 12) and an arch carrying only
+its own weight (Fig. 7, Pedersen's interpolation, v_min = 20 %), each optimized at α = 1.2 for
+the ``cells`` and the ``grid`` exemplar; one panel: a row per scenario with the C_opt shape and
+the two results, C/C_opt and the appearance energy relative to the C_opt shape's under each.
+Run ``python docs/examples/appearance_scenarios.py [--small] [--out PNG]``.
+"""
+
+import argparse
+import os
+
+import torch
+
+from designs import appearance
+
+parser = argparse.ArgumentParser()
+parser.add_argument("--small", action="store_true", help="reduced size (tests)")
+parser.add_argument("--out", default="out/appearance_scenarios.png")
+args = parser.parse_args()
+small = args.small or os.environ.get("TORCHFEM_EXAMPLE_SMALL") == "1"
+torch.set_default_dtype(torch.float64)
+
+# (problem, finest grid): sizes divisible by 4 (8 along x for the mirrored bridge)
+SCENARIOS = {
+    "bridge_symmetric": (64, 32),
+    "shelf": (40, 60),
+    "phone_stand": (48, 48),
+    "arch_selfweight": (64, 32),
+}
+if small:
+    SCENARIOS = {name: (nx // 2, ny // 2) for name, (nx, ny) in SCENARIOS.items()}
+    settings = appearance.AppearanceSettings(
+        delta=2, levels=2, iterations=(6, 3), copt_iterations=(20, 10)
+    )
+    size, feature = (40, 40), 8
+else:
+    settings = appearance.AppearanceSettings(
+        delta=3, iterations=(12, 6, 4), copt_iterations=(60, 30, 15)
+    )
+    size, feature = (64, 64), 10
+exemplars = {
+    kind: appearance.make_exemplar(kind, size=size, seed=0, feature=feature)
+    for kind in ("cells", "grid")
+}
+
+rows = []
+for name, (nx, ny) in SCENARIOS.items():
+    problem = appearance.builtin_problem(name, nelx=nx, nely=ny)
+    reference = appearance.compliance_reference(problem, settings)
+    results = {
+        kind: appearance.run(problem, ex, settings, reference=reference)
+        for kind, ex in exemplars.items()
+    }
+    rows.append((name, reference, results))
+    print(name, {k: f"C/C_opt {r.compliance_ratio:.3f}" for k, r in results.items()})
+
+import matplotlib  # noqa: E402
+
+matplotlib.use("Agg")
+from matplotlib.figure import Figure  # noqa: E402
+
+fig = Figure(figsize=(7.5, 2.0 * len(rows)), layout="constrained")
+axes = fig.subplots(len(rows), 3, squeeze=False)
+
+
+def show(ax, field, title):
+    ax.imshow(field.numpy().T, origin="lower", cmap="Greys", vmin=0, vmax=1)
+    ax.set_title(title, fontsize=7)
+    ax.set_xticks([])
+    ax.set_yticks([])
+
+
+for (name, reference, results), ax_row in zip(rows, axes, strict=True):
+    show(ax_row[0], reference.density, f"{name}: C_opt shape")
+    for ax, (kind, res) in zip(ax_row[1:], results.items(), strict=True):
+        rel = res.appearance_energy / res.appearance_energy_c_opt
+        show(ax, res.density, f"{kind}: C/C_opt {res.compliance_ratio:.2f}, A/A_opt {rel:.2f}")
+os.makedirs(os.path.dirname(os.path.abspath(args.out)), exist_ok=True)
+fig.savefig(args.out, dpi=110)
+print("wrote", args.out)

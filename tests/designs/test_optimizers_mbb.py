@@ -1,8 +1,8 @@
 """MMA and GCMMA against OC on the MBB beam (top88 settings).
 
 Measured (60 × 20, move 0.2): with the sensitivity filter OC gives 203.1925 (94 iterations) and
-MMA 203.17 (104); with the density filter OC stops at 218.80 (127 iterations; 218.26 after 400
-iterations at tol 1e-3), while MMA (210.72) and GCMMA (210.68) find a design 3.7 % stiffer. GCMMA
+MMA 203.15 (78); with the density filter OC stops at 218.80 (127 iterations; 218.26 after 400
+iterations at tol 1e-3), while MMA (210.66) and GCMMA (210.67) find a design 3.7 % stiffer. GCMMA
 refuses the sensitivity filter, whose modified gradients its conservative inner loop cannot use.
 """
 

@@ -43,15 +43,20 @@ def _timed(fn):
 def _row(model, algo, variant, runs):
     ok = [r for r in runs if r["converged"]]
     mean = lambda key: float(np.mean([r[key] for r in ok])) if ok else float("nan")
+    conv = f"{len(ok)}/{len(runs)}"
+    failed = sorted({r["reason"] for r in runs if not r["converged"] and "reason" in r})
+    if failed:
+        conv += f" ({', '.join(failed)})"
     return {
         "model": model,
         "algo": algo,
         "variant": variant,
-        "conv": f"{len(ok)}/{len(runs)}",
+        "conv": conv,
         "wall_s": mean("wall_s"),
         "cpu_s": mean("cpu_s"),
         "ffe": mean("ffe"),
         "spfe": mean("spfe") if variant.startswith("SP") else None,
+        **({"f": float(np.mean([r["objective"] for r in runs]))} if "objective" in runs[0] else {}),
     }
 
 
@@ -73,6 +78,7 @@ def frequency_table(model, base: dict, starts: int, algos=("lm", "qn")):
                 runs.append(
                     {
                         "converged": ok,
+                        "reason": r.optimizer.reason if not r.optimizer.converged else "error",
                         "wall_s": wall,
                         "cpu_s": cpu,
                         "ffe": r.optimizer.n_full,
@@ -90,40 +96,54 @@ def frequency_table(model, base: dict, starts: int, algos=("lm", "qn")):
 
 
 def mass_table():
+    """Table 4. A run converged when the optimizer stopped at a stationary point (not at its
+    budget, not stalled) with the centre of mass over the support (stand) or neutral buoyancy
+    within 1e-4 (float). The leaning egg also runs with subspace settings that let it
+    converge (τ = 0.5, ‖∇f‖ ≤ 1e-7; see docs/mass.md for why the defaults do not)."""
     rows = []
-    for model, objective, shape in (
-        ("Egg (float)", "float", egg()),
-        ("Leaning egg (stand)", "stand", leaning_shape(lean=0.5)),
-    ):
-        for subspace in (False, True):
-            p = MassProblem(objective, n_harmonics=72, subspace=subspace)
-            r, wall, cpu = _timed(lambda p=p, shape=shape: run_mass(p, shape))
-            s = r.summary()
-            ok = (r.optimizer.converged or r.optimizer.reason == "stalled") and (
-                s.get("support_margin", 1.0) > 0 and abs(s.get("buoyancy_rel_error", 0)) < 1e-4
+    cases = [
+        ("Egg (float)", "float", egg(), False, {}),
+        ("Egg (float)", "float", egg(), True, {}),
+        ("Leaning egg (stand)", "stand", leaning_shape(lean=0.5), False, {}),
+        ("Leaning egg (stand)", "stand", leaning_shape(lean=0.5), True, {}),
+        ("Leaning egg (stand)", "stand", leaning_shape(lean=0.5), True, {"tau": 0.5, "gtol": 1e-7}),
+    ]
+    for model, objective, shape, subspace, extra in cases:
+        p = MassProblem(objective, n_harmonics=72, subspace=subspace, **extra)
+        r, wall, cpu = _timed(lambda p=p, shape=shape: run_mass(p, shape))
+        s = r.summary()
+        ok = r.optimizer.converged and (
+            s.get("support_margin", 1.0) > 0 and abs(s.get("buoyancy_rel_error", 0)) < 1e-4
+        )
+        variant = ("SP" if subspace else "Full") + "+CM"
+        if extra:
+            variant += " (" + ", ".join(f"{k}={v:g}" for k, v in extra.items()) + ")"
+        rows.append(
+            _row(
+                model,
+                "QN (72)",
+                variant,
+                [
+                    {
+                        "converged": ok,
+                        "reason": r.optimizer.reason,
+                        "objective": float(r.optimizer.objective),
+                        "wall_s": wall,
+                        "cpu_s": cpu,
+                        "ffe": r.optimizer.n_full,
+                        "spfe": r.optimizer.n_sub,
+                    }
+                ],
             )
-            rows.append(
-                _row(
-                    model,
-                    "QN (72)",
-                    ("SP" if subspace else "Full") + "+CM",
-                    [
-                        {
-                            "converged": ok,
-                            "wall_s": wall,
-                            "cpu_s": cpu,
-                            "ffe": r.optimizer.n_full,
-                            "spfe": r.optimizer.n_sub,
-                        }
-                    ],
-                )
-            )
+        )
     return rows
 
 
 def markdown(rows) -> str:
-    head = "| model | algo. | variant | conv. | wall (s) | CPU (s) | #ffe | #spfe |\n"
-    head += "| --- | --- | --- | --- | --- | --- | --- | --- |\n"
+    with_f = any("f" in r for r in rows)
+    head = "| model | algo. | variant | conv. | wall (s) | CPU (s) | #ffe | #spfe |"
+    head += " f |\n" if with_f else "\n"
+    head += "| --- | --- | --- | --- | --- | --- | --- | --- |" + (" --- |\n" if with_f else "\n")
     fmt = lambda v: (
         "n/a"
         if v is None or (isinstance(v, float) and np.isnan(v))
@@ -131,7 +151,8 @@ def markdown(rows) -> str:
     )
     return head + "".join(
         f"| {r['model']} | {r['algo']} | {r['variant']} | {r['conv']} | {fmt(r['wall_s'])} | "
-        f"{fmt(r['cpu_s'])} | {fmt(r['ffe'])} | {fmt(r['spfe'])} |\n"
+        f"{fmt(r['cpu_s'])} | {fmt(r['ffe'])} | {fmt(r['spfe'])} |"
+        + (f" {r['f']:.5g} |\n" if with_f else "\n")
         for r in rows
     )
 

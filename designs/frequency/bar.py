@@ -203,7 +203,9 @@ class ExtrudedBar:
         sigma = -1e-5 * float((dK / dM).max())
         # ARPACK at machine precision (tol=0): a looser tol saves ~20 % of the iterations
         # but lets Lanczos miss one member of a degenerate pair (seen on the bells)
-        pairs = eigsh(pattern, K, M, n + 6, sigma=sigma, backend="splu")
+        # M = M₁ ⊗ I₃ (the wedge mass ρ∫NᵀN per component): ARPACK's ~4 M-products per solve
+        # then cost a ninth of the memory traffic (0.25 s of ~1 s per eigen-solve at 7k dofs)
+        pairs = eigsh(pattern, K, M, n + 6, sigma=sigma, backend="splu", mass_block=3)
         lam = pairs.eigenvalues[6:]
         if float(lam[0]) <= 1e-6 * float(lam[-1]):
             raise TorchFEMError("more than 6 zero-frequency modes: the bar is not connected")
@@ -230,22 +232,17 @@ class ExtrudedBar:
         """ "vertical" for modes dominated by z motion and even about y = 0 (bending in the
         struck direction, and longitudinal-free); "other" otherwise (torsion, lateral bending,
         in-plane modes)."""
-        Mn = self.assembler.pattern.scipy(M)
-        kinds = []
-        flat = V.reshape(3 * self.n_nodes, -1).cpu().numpy()
-        for i in range(V.shape[-1]):
-            v = flat[:, i]
-            e_all = float(v @ (Mn @ v))
-            vz = np.zeros_like(v)
-            vz[2::3] = v[2::3]
-            e_z = float(vz @ (Mn @ vz))
-            even = True
-            if self.node_mirror is not None:
-                u = V[:, :, i].cpu().numpy()
-                m = u[self.node_mirror] * np.array([1.0, -1.0, 1.0])
-                even = np.linalg.norm(u - m) < np.linalg.norm(u + m)
-            kinds.append("vertical" if e_z > 0.5 * e_all and even else "other")
-        return tuple(kinds)
+        # M = M₁ ⊗ I₃, so the kinetic energy of each component is uᵀ_a M₁ u_a (one matmat)
+        M1 = self.assembler.pattern.scipy(M)[::3, ::3]
+        u = V.detach().cpu().numpy()  # (n_nodes, 3, k)
+        e = np.einsum("nak,nak->ak", u, np.stack([M1 @ u[:, a] for a in range(3)], axis=1))
+        vertical = e[2] > 0.5 * e.sum(0)
+        if self.node_mirror is not None:
+            m = u[self.node_mirror] * np.array([1.0, -1.0, 1.0])[:, None]
+            d = u.reshape(-1, u.shape[-1])
+            m = m.reshape(d.shape)
+            vertical &= np.linalg.norm(d - m, axis=0) < np.linalg.norm(d + m, axis=0)
+        return tuple("vertical" if v else "other" for v in vertical)
 
     @cached_property
     def node_mirror(self) -> np.ndarray | None:

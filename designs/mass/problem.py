@@ -48,6 +48,7 @@ class MassProblem:
     contact_tol : vertices within this height of the lowest one touch the ground (stand), as
         a fraction of the size.
     method, subspace, tau, tol, max_evals : optimizer settings.
+    gtol : stationarity tolerance ‖∇f‖ of the optimizer (in the current space's variables).
     """
 
     objective: str = "stand"
@@ -64,6 +65,7 @@ class MassProblem:
     tau: float = 0.75
     tol: float = 1e-6
     max_evals: int = 300
+    gtol: float = 1e-12
 
     def __post_init__(self):
         if self.objective not in OBJECTIVES:
@@ -266,7 +268,7 @@ def run(problem: MassProblem, mesh, callback=None) -> MassResult:
         max_evals=problem.max_evals,
         recentre=shell.recentre,
         callback=callback,
-        gtol=1e-12,
+        gtol=problem.gtol,
     )
     mp = shell.mass_properties(opt.x.detach())
     return MassResult(

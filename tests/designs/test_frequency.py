@@ -165,3 +165,38 @@ def test_polygon_file_outline(tmp_path):
     assert _area(bar.points, bar.triangles) == pytest.approx(Polygon(poly * 1e-3).area, rel=1e-9)
     m = bar.modes(torch.zeros(4), 3)
     assert (np.diff(m.frequencies.numpy()) >= 0).all() and m.frequencies[0] > 0
+
+
+def test_block_mass_eigensolve_equals_full_mass():
+    """``eigsh(..., mass_block=3)`` (ARPACK's M-products through M₁ of M = M₁ ⊗ I₃) returns the
+    same eigenpairs as the full M to round-off, and the mode classification agrees with the
+    per-mode energies uᵀ M u of the full matrix; a non-block M is refused."""
+    from torchfem.linalg.eigen import eigsh
+
+    pts, tri = rectangle_mesh(0.2, 0.03, 10, 2)
+    bar = ExtrudedBar(pts, tri, ALU, thickness=0.008, n_harmonics=4, symmetric=True)
+    K, M = (v.detach() for v in bar.matrices(torch.zeros(4)))
+    pattern = bar.assembler.pattern
+    sigma = -1e-5 * float((pattern.diagonal(K) / pattern.diagonal(M)).max())
+    full = eigsh(pattern, K, M, 14, sigma=sigma, backend="splu")
+    block = eigsh(pattern, K, M, 14, sigma=sigma, backend="splu", mass_block=3)
+    lam = full.eigenvalues[6:]
+    np.testing.assert_allclose(block.eigenvalues[6:], lam, rtol=1e-10)
+    Ms = pattern.scipy(M)
+    Vf, Vb = full.eigenvectors[:, 6:].numpy(), block.eigenvectors[:, 6:].numpy()
+    overlap = np.abs(Vf.T @ (Ms @ Vb))
+    np.testing.assert_allclose(np.diag(overlap), 1.0, atol=1e-8)  # simple modes: same vectors
+    m = bar.modes(torch.zeros(4), 8)
+    V = m.vectors.reshape(-1, 8).numpy()
+    e_all = np.einsum("ik,ik->k", V, Ms @ V)
+    Vz = np.zeros_like(V)
+    Vz[2::3] = V[2::3]
+    e_z = np.einsum("ik,ik->k", Vz, Ms @ Vz)
+    z_dominant = e_z > 0.5 * e_all
+    assert all(k == "other" for k, z in zip(m.kind, z_dominant, strict=True) if not z)
+    assert m.kind.count("vertical") >= 2
+    xy = ((pattern.row == 0) & (pattern.col == 1)) | ((pattern.row == 1) & (pattern.col == 0))
+    bad = M.clone()
+    bad[xy] = 1e-3 * float(M[(pattern.row == 0) & (pattern.col == 0)])  # couples x and y
+    with pytest.raises(TorchFEMError, match="mass_block"):
+        eigsh(pattern, K, bad, 14, sigma=sigma, backend="splu", mass_block=3)

@@ -94,3 +94,36 @@ def test_clear_errors(tmp_path):
         OffsetShell(tmp_path / "missing.stl")
     with pytest.raises(TorchFEMError, match="objective"):
         MassProblem("juggle")
+
+
+def test_inner_depth_through_vertices_and_against_brute_force():
+    """The ray cast that bounds the walls: on an icosphere (centrally symmetric) the ray from
+    each vertex through the centre leaves exactly through the opposite vertex, at depth 2R — a
+    hit on a vertex, where every triangle's barycentric test sits at round-off; on an
+    asymmetric shape it equals a plain per-ray, per-triangle Möller–Trumbore loop."""
+    from designs.mass.shell import _inner_depth, offset_directions
+
+    R = 3.0
+    sphere = trimesh.creation.icosphere(subdivisions=2, radius=R)
+    V = np.asarray(sphere.vertices)
+    np.testing.assert_allclose(
+        _inner_depth(sphere, V / np.linalg.norm(V, axis=1, keepdims=True)), 2 * R, rtol=1e-12
+    )
+    m = leaning_shape(lean=0.5, subdivisions=1)
+    d = offset_directions(m, 20)
+    V, F = np.asarray(m.vertices), np.asarray(m.faces)
+    ref = np.full(len(V), np.inf)
+    for i in range(len(V)):
+        for tri in V[F]:
+            e1, e2 = tri[1] - tri[0], tri[2] - tri[0]
+            p = np.cross(-d[i], e2)
+            det = e1 @ p
+            if abs(det) < 1e-12:
+                continue
+            t0 = V[i] - tri[0]
+            q = np.cross(t0, e1)
+            u, v, t = t0 @ p / det, -d[i] @ q / det, e2 @ q / det
+            if min(u, v) >= -1e-10 and u + v <= 1 + 1e-10 and t > 1e-6 * 60:
+                ref[i] = min(ref[i], t)
+    assert np.isfinite(ref).all()
+    np.testing.assert_allclose(_inner_depth(m, d), ref, rtol=1e-10)

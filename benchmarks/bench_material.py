@@ -1,9 +1,11 @@
 """Benchmark of material design (Li & Zheng 2022): the bar with 0, 1, 2 extra vertex sets and the
 ~12k-hex figure with 0 and 2 extra sets, at full settings. Prints one table row per case: ε_u
 (ours vs the paper), ε_E (eq. 16, a maximum) and the median relative error of E, regions, ADMM
-iterations, fidelity evaluations, numeric factorizations, time and time per factorization.
+iterations, fidelity evaluations, numeric factorizations, CG iterations / CG-solved systems of
+the factorization reuse, time and time per factorization.
 
     .venv/bin/python benchmarks/bench_material.py [--cases bar0 bar1 bar2 figure] [--json]
+        [--reuse auto|on|off]
 
 The paper's times are its C++ implementation on a Xeon W-2133 (Table 1).
 """
@@ -20,7 +22,7 @@ import torch
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from designs.material import Settings, bar_problem, figure_problem, run  # noqa: E402
+from designs.material import Settings, bar_problem, direct, figure_problem, run  # noqa: E402
 
 PAPER = {  # eps_u, time_s
     "bar0": (0.0248, 1049.0),
@@ -46,7 +48,15 @@ def main(argv=None) -> int:
         "--height", type=int, default=80, help="figure height in cells (80: ~12k hexes)"
     )
     ap.add_argument("--json", action="store_true")
+    ap.add_argument(
+        "--reuse",
+        choices=("auto", "on", "off"),
+        default="auto",
+        help="factorization reuse by preconditioned CG (auto: from direct.REUSE_ABOVE dofs)",
+    )
     args = ap.parse_args(argv)
+    if args.reuse != "auto":
+        direct.REUSE_ABOVE = 0 if args.reuse == "on" else sys.maxsize
     torch.set_default_dtype(torch.float64)
     warnings.simplefilter("ignore")
     rows = []
@@ -66,6 +76,8 @@ def main(argv=None) -> int:
                 "iterations": r.iterations,
                 "evaluations": r.evaluations,
                 "factorizations": r.factorizations,
+                "cg_iterations": r.cg_iterations,
+                "cg_solves": r.cg_solves,
                 "converged": r.converged,
                 "time_s": r.time_s,
                 "time_per_factorization_s": r.time_s / max(r.factorizations, 1),
@@ -79,7 +91,8 @@ def main(argv=None) -> int:
                 f"(paper {paper_eps:.2%}) eps_E={row['eps_E']:.2%} "
                 f"median={row['median_rel_E']:.1%} regions={row['n_regions']:4d} "
                 f"it={row['iterations']:3d} evals={row['evaluations']:5d} "
-                f"fact={row['factorizations']:5d} time={row['time_s']:7.1f}s (paper {paper_t:g}s) "
+                f"fact={row['factorizations']:5d} cg={row['cg_iterations']:5d}/"
+                f"{row['cg_solves']:d} time={row['time_s']:7.1f}s (paper {paper_t:g}s) "
                 f"{row['time_per_factorization_s'] * 1e3:.0f} ms/fact",
                 flush=True,
             )

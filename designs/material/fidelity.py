@@ -67,6 +67,16 @@ class Fidelity:
         return 0 if self.direct is None else self.direct.factorizations
 
     @property
+    def cg_iterations(self) -> int:
+        """CG iterations of the direct path's factorization reuse (0 when it is off)."""
+        return 0 if self.direct is None else self.direct.cg_iterations
+
+    @property
+    def cg_solves(self) -> int:
+        """Systems the direct path solved by CG on an earlier factor instead of refactorizing."""
+        return 0 if self.direct is None else self.direct.cg_solves
+
+    @property
     def n_cells(self) -> int:
         return self.problem.mesh.n_cells
 

@@ -78,8 +78,11 @@ class Result:
     eps_E : ε_E, eq. (16), when the problem has a ground truth, else None.
     quantization : distinct values and regions (and palette snap).
     iterations : ADMM iterations (L0) or L-BFGS-B iterations (L2).
-    evaluations : fidelity evaluations (each one factorization and two multi-rhs solves).
+    evaluations : fidelity evaluations (each a forward and an adjoint multi-rhs solve, by a new
+        factorization or by CG on an earlier one).
     factorizations : numeric factorizations of the direct path (0 when it is off).
+    cg_iterations : preconditioned CG iterations of the direct path's factorization reuse
+        (each one solve with an existing factor); ``cg_solves`` the systems CG solved.
     converged : the residual tolerances (L0) or L-BFGS-B's own test (L2) were met.
     history : per-iteration lists (``objective``, ``fidelity``, ``primal``, ``dual``, …).
     time_s : wall-clock seconds.
@@ -98,6 +101,8 @@ class Result:
     converged: bool
     history: dict = field(repr=False)
     time_s: float = 0.0
+    cg_iterations: int = 0
+    cg_solves: int = 0
 
     @property
     def eps_u_max(self) -> float:
@@ -122,6 +127,8 @@ class Result:
             "iterations": self.iterations,
             "evaluations": self.evaluations,
             "factorizations": self.factorizations,
+            "cg_iterations": self.cg_iterations,
+            "cg_solves": self.cg_solves,
             "converged": self.converged,
             "time_s": self.time_s,
         }
@@ -196,6 +203,8 @@ def run(problem: Problem, settings: Settings | None = None, *, callback=None) ->
         evaluations=fid.evaluations,
         factorizations=fact,
         converged=converged,
+        cg_iterations=fid.cg_iterations,
+        cg_solves=fid.cg_solves,
         history=history,
         time_s=time.perf_counter() - t0,
     )

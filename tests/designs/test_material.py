@@ -145,6 +145,109 @@ def test_direct_path_matches_torch_autograd(as_mesh):
     assert fast.factorizations == n
 
 
+def _two_case_cantilever(shape=(6, 3, 3)):
+    """A cantilever grid with two load cases (one also observed at mid-length) and a linearly
+    varying synthetic ground truth."""
+    mesh = Grid(shape, cell_size=1.0)
+    lx = shape[0]
+    end = mesh.select_nodes(lambda x: x[:, 0] > lx - 1e-9)
+    mid = mesh.select_nodes(lambda x: (x[:, 0] - lx // 2).abs() < 1e-9)
+    f1 = torch.tensor([[0.0, 0.0, -1.0]]).expand(len(end), 3).clone()
+    f2 = torch.tensor([[0.0, 0.5, 0.0]]).expand(len(end), 3).clone()
+    return Problem(
+        mesh=mesh,
+        fixed=mesh.select_nodes(lambda x: x[:, 0] < 1e-9),
+        load_cases=(LoadCase(end, f1, torch.cat([end, mid])), LoadCase(end, f2, end)),
+        E_min=0.1,
+        E_max=10.0,
+        E_ref=1.0,
+    ).with_synthetic_targets(torch.linspace(1.0, 3.0, mesh.n_cells))
+
+
+def test_factor_reuse_by_pcg_matches_the_exact_path():
+    """Factorization reuse: at a new x the forward and adjoint systems are solved by CG
+    preconditioned with the stale factor of an earlier x. Value and gradient must equal those
+    of a fresh factorization to 1e-8 relative; past the contrast bound, or when CG would need
+    more than ``max_cg`` iterations, the path refactorizes and is exact again."""
+    pytest.importorskip("pypardiso")
+    p = _two_case_cantilever()
+    fast, ref = Fidelity(p), Fidelity(p)
+    fast.direct.reuse, ref.direct.reuse = True, False
+    fast.direct.adaptive = False  # the time-based rule is tested below
+    rng = np.random.default_rng(3)
+    x0 = rng.uniform(0.5, 4.0, p.mesh.n_cells)
+    fast.value_and_grad(x0)
+    assert fast.factorizations == 1 and fast.cg_iterations == 0
+    # contrast max(x1/x0)/min(x1/x0) ≈ 1.7 ≤ 2: served by CG on the factor of x0
+    x1 = x0 * rng.uniform(0.75, 1.3, p.mesh.n_cells)
+    f, g = fast.value_and_grad(x1)
+    fr, gr = ref.value_and_grad(x1)
+    assert fast.factorizations == 1 and fast.cg_solves == 2  # forward and adjoint
+    assert 2 <= fast.cg_iterations <= 2 * fast.direct.max_cg
+    assert f == pytest.approx(fr, rel=1e-8)
+    np.testing.assert_allclose(g, gr, rtol=1e-8, atol=1e-8 * np.abs(gr).max())
+    u, ur = (fid.displacements(torch.tensor(x1)).numpy() for fid in (fast, ref))
+    np.testing.assert_allclose(u, ur, rtol=1e-9, atol=1e-10 * np.abs(ur).max())
+    # a contrast of 3 exceeds the bound: a new factorization, no CG
+    x2 = x0 * np.where(np.arange(p.mesh.n_cells) % 2 == 0, 1.0, 3.0)
+    it = fast.cg_iterations
+    f, g = fast.value_and_grad(x2)
+    fr, gr = ref.value_and_grad(x2)
+    assert fast.factorizations == 2 and fast.cg_iterations == it
+    assert f == pytest.approx(fr, rel=1e-12)
+    # CG capped at one iteration misses its tolerance: it gives up and refactorizes, still exact
+    fast.direct.max_cg = 1
+    x3 = x2 * rng.uniform(0.8, 1.2, p.mesh.n_cells)
+    f, g = fast.value_and_grad(x3)
+    fr, gr = ref.value_and_grad(x3)
+    assert fast.factorizations == 3 and fast.cg_iterations == it + 1
+    assert f == pytest.approx(fr, rel=1e-12)
+    np.testing.assert_allclose(g, gr, rtol=1e-10, atol=1e-10 * np.abs(gr).max())
+
+
+def test_factor_reuse_refactorizes_when_cg_costs_more_than_the_average():
+    """The adaptive rule: once an evaluation's CG took longer than the average evaluation of
+    the factor's cycle (its factorization included), the next new x is factorized."""
+    pytest.importorskip("pypardiso")
+    p = _two_case_cantilever()
+    fid = Fidelity(p)
+    fid.direct.reuse, fid.direct.adaptive = True, True
+    rng = np.random.default_rng(4)
+    x0 = rng.uniform(0.5, 4.0, p.mesh.n_cells)
+    fid.value_and_grad(x0)
+    fid.value_and_grad(x0 * rng.uniform(0.9, 1.1, p.mesh.n_cells))
+    assert fid.factorizations == 1 and fid.cg_solves == 2
+    fid.direct._eval_time = 1e3  # as if that CG had been slow: far above the cycle's average
+    it = fid.cg_iterations
+    fid.value_and_grad(x0 * rng.uniform(0.9, 1.1, p.mesh.n_cells))
+    assert fid.factorizations == 2 and fid.cg_iterations == it
+    # right after a factorization CG is tried again
+    fid.value_and_grad(x0 * rng.uniform(0.9, 1.1, p.mesh.n_cells))
+    assert fid.factorizations == 2 and fid.cg_iterations > it
+
+
+def test_factor_reuse_in_admm_keeps_the_result():
+    """A short L0 run with reuse forced on ends where the exact path ends, with fewer
+    factorizations; the counters reach the result."""
+    pytest.importorskip("pypardiso")
+    from designs.material import direct
+
+    p = _two_case_cantilever((8, 2, 2))
+    settings = Settings(max_iterations=3, inner_iterations=5, refit_iterations=0)
+    saved = direct.REUSE_ABOVE, direct.ADAPTIVE
+    try:
+        direct.REUSE_ABOVE, direct.ADAPTIVE = sys.maxsize, False
+        exact = run(p, settings)
+        direct.REUSE_ABOVE = 0
+        reused = run(p, settings)
+    finally:
+        direct.REUSE_ABOVE, direct.ADAPTIVE = saved
+    assert exact.cg_iterations == 0 and reused.cg_iterations > 0 and reused.cg_solves > 0
+    assert reused.factorizations < exact.factorizations
+    assert reused.summary()["cg_iterations"] == reused.cg_iterations
+    np.testing.assert_allclose(reused.E.numpy(), exact.E.numpy(), rtol=1e-6)
+
+
 def test_projected_gradient_norm_closed_form():
     from scipy.optimize import Bounds
 

@@ -67,6 +67,8 @@ def run(args) -> int:
         "time_s": s["time_s"],
         "n_values": s["n_values"],
         "evaluations": s["evaluations"],
+        "factorizations": s["factorizations"],
+        "cg_iterations": s["cg_iterations"],
         "converged": s["converged"],
         "out": str(out),
     }

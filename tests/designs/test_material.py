@@ -443,7 +443,15 @@ def test_cli_bar_json_and_result_directory(tmp_path):
     )
     assert proc.returncode == 0, proc.stderr
     report = json.loads(proc.stdout)
-    assert {"eps_u", "eps_E", "n_regions", "iterations", "time_s"} <= set(report)
+    assert {
+        "eps_u",
+        "eps_E",
+        "n_regions",
+        "iterations",
+        "time_s",
+        "factorizations",
+        "cg_iterations",
+    } <= set(report)
     data = read_result(out)
     assert data.design == "material" and data.grid_shape == (32, 4, 4)
     assert data.arrays["youngs_modulus"].shape == (512,)

@@ -36,6 +36,15 @@ from .matching import (
 )
 from .model import LevelModel, level_shapes
 from .output import panel_png, save_result, to_result
+from .planes import (
+    PlanesModel,
+    PlanesProblem,
+    PlanesResult,
+    planes_energy,
+    planes_png,
+    planes_svg,
+    run_planes,
+)
 from .problem import BUILTIN_PROBLEMS, AppearanceProblem, builtin_problem
 from .solver import (
     AppearanceResult,
@@ -47,6 +56,13 @@ from .solver import (
 )
 
 __all__ = [
+    "PlanesModel",
+    "PlanesProblem",
+    "PlanesResult",
+    "planes_energy",
+    "planes_png",
+    "planes_svg",
+    "run_planes",
     "BUILTIN_PROBLEMS",
     "PROCEDURAL",
     "AppearanceProblem",

@@ -108,3 +108,18 @@ def test_round_trip_with_the_designs_writer(tmp_path):
     np.testing.assert_allclose(r.origin, [1.0, 2.0])
     assert r.length_unit == "mm" and r.design == "compliance"
     assert r.metadata["summary"]["compliance"] == 1.0
+
+
+def test_atomic_writes_get_plain_file_permissions(tmp_path):
+    """write_atomic goes through mkstemp (mode 0600); the result must be as readable as a file
+    opened normally, so other users and web servers can read results and docs images."""
+    import os
+
+    from designs.result import write_atomic
+
+    old = os.umask(0o022)
+    try:
+        path = write_atomic(tmp_path / "a.bin", b"x")
+    finally:
+        os.umask(old)
+    assert os.stat(path).st_mode & 0o777 == 0o644

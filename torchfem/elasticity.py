@@ -20,6 +20,7 @@ from .mesh import Grid, Mesh
 
 _AXES = {"x": 0, "y": 1, "z": 2}
 _MG_KEYS = ("precision", "coarse_size", "degree")
+CELL_MATRIX_CACHE_BYTES = 512 * 2**20  # per-cell matrices of a Mesh are kept up to this size
 
 
 class Elasticity:
@@ -163,6 +164,18 @@ class Elasticity:
             self.mesh.reference_cell(), self.voigt()[0], self.thickness
         )
 
+    def _own_cell_stiffness(self) -> torch.Tensor:
+        """Per-cell matrices for the mesh's own nodes and the model's material (a Mesh whose cells
+        differ). Kept after the first call, since design loops ask for them every iteration,
+        unless they carry gradients (a material with requires_grad) or exceed
+        ``CELL_MATRIX_CACHE_BYTES``."""
+        Ke = getattr(self, "_cell_stiffness_cache", None)
+        if Ke is None:
+            Ke = self.mesh.element.stiffness(self.mesh.cell_coords(), self.voigt(), self.thickness)
+            if not Ke.requires_grad and Ke.numel() * Ke.element_size() <= CELL_MATRIX_CACHE_BYTES:
+                self._cell_stiffness_cache = Ke
+        return Ke
+
     def _shared_matrix(self, C, nodes) -> bool:
         uniform = (
             C is None
@@ -180,6 +193,8 @@ class Elasticity:
         """
         if self._shared_matrix(C, nodes):
             Ke = self._reference_stiffness.expand(self.mesh.n_cells, -1, -1)
+        elif C is None and nodes is None:
+            Ke = self._own_cell_stiffness()
         else:
             Ke = self.mesh.element.stiffness(
                 self.mesh.cell_coords(nodes), self.voigt(C), self.thickness

@@ -118,3 +118,26 @@ def test_bad_parameters_raise_clear_errors():
         Isotropic(1.0, 0.5)
     with pytest.raises(TorchFEMError, match="positive"):
         Isotropic(-1.0, 0.3)
+
+
+def test_mesh_cell_matrices_are_kept_unless_they_carry_gradients():
+    """A general Mesh keeps its per-cell matrices after the first call (design loops ask every
+    iteration); a material with requires_grad is recomputed so each backward has its graph."""
+    import torch
+
+    from torchfem import Elasticity, Grid, Isotropic, Mesh
+
+    grid = Grid((3, 2, 2))
+    nodes = grid.nodes.clone()
+    nodes[:, 0] *= 1 + 0.1 * nodes[:, 1]  # distorted: cells differ
+    mesh = Mesh(nodes, grid.cells, cell_type="hexahedron")
+    model = Elasticity(mesh, Isotropic(E=2.0, nu=0.3))
+    K1 = model.element_stiffness()
+    assert model.element_stiffness() is K1
+    fresh = mesh.element.stiffness(mesh.cell_coords(), model.voigt(), model.thickness)
+    torch.testing.assert_close(K1, fresh, rtol=0, atol=0)
+    E = torch.tensor(2.0, requires_grad=True)
+    graded = Elasticity(mesh, Isotropic(E=E, nu=0.3))
+    for _ in range(2):  # a cached graph would fail on the second backward
+        graded.element_stiffness().sum().backward()
+    assert E.grad is not None

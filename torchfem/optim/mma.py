@@ -317,11 +317,27 @@ def kkt_residual(x, lower, upper, df0, g, dg, lam):
 
 
 class _MMABase(ConstrainedOptimizer):
-    def __init__(self, params, defaults, a0, a, c, d, epsimin):
+    def __init__(
+        self, params, lower, upper, move, asyinit, asyincr, asydecr, albefa, a0, a, c, d, epsimin
+    ):
+        if not 0 < move:
+            raise TorchFEMError(f"move must be positive, got {move}")
+        defaults = dict(
+            lower=lower, upper=upper, move=move, asyinit=asyinit, asyincr=asyincr, asydecr=asydecr
+        )
         super().__init__(params, defaults)
+        self.albefa = albefa
         self.a0, self.a, self.c, self.d = a0, a, c, d
         self.epsimin = epsimin
         self.last: dict = {}
+
+    def _move_limits(self, x, low, upp, xmin, xmax, move):
+        """The subproblem's bounds [alfa, beta]: inside the asymptotes by ``albefa``, within the
+        move limit (a fraction of the variable range) and the variable bounds."""
+        span = xmax - xmin
+        alfa = torch.maximum(torch.maximum(low + self.albefa * (x - low), x - move * span), xmin)
+        beta = torch.minimum(torch.minimum(upp - self.albefa * (upp - x), x + move * span), xmax)
+        return alfa, beta
 
     def _constants(self, m, like):
         def vec(v):
@@ -402,13 +418,10 @@ class MMA(_MMABase):
         d=1.0,
         epsimin=1e-7,
     ):
-        if not 0 < move:
-            raise TorchFEMError(f"move must be positive, got {move}")
-        defaults = dict(
-            lower=lower, upper=upper, move=move, asyinit=asyinit, asyincr=asyincr, asydecr=asydecr
+        super().__init__(
+            params, lower, upper, move, asyinit, asyincr, asydecr, albefa, a0, a, c, d, epsimin
         )
-        super().__init__(params, defaults, a0, a, c, d, epsimin)
-        self.albefa, self.raa0 = albefa, raa0
+        self.raa0 = raa0
 
     @torch.no_grad()
     def step(self, closure):
@@ -422,13 +435,7 @@ class MMA(_MMABase):
         low, upp = _asymptotes(
             k, x, xold1, xold2, low, upp, xmin, xmax, h["asyinit"], h["asyincr"], h["asydecr"]
         )
-        span = xmax - xmin
-        alfa = torch.maximum(
-            torch.maximum(low + self.albefa * (x - low), x - h["move"] * span), xmin
-        )
-        beta = torch.minimum(
-            torch.minimum(upp - self.albefa * (upp - x), x + h["move"] * span), xmax
-        )
+        alfa, beta = self._move_limits(x, low, upp, xmin, xmax, h["move"])
         m = len(g)
         raa = torch.full((m,), self.raa0, dtype=x.dtype, device=x.device)
         p0, q0, P, Q = _approximation(x, low, upp, xmin, xmax, df0, dg, self.raa0, raa)
@@ -480,13 +487,10 @@ class GCMMA(_MMABase):
         d=1.0,
         epsimin=1e-7,
     ):
-        if not 0 < move:
-            raise TorchFEMError(f"move must be positive, got {move}")
-        defaults = dict(
-            lower=lower, upper=upper, move=move, asyinit=asyinit, asyincr=asyincr, asydecr=asydecr
+        super().__init__(
+            params, lower, upper, move, asyinit, asyincr, asydecr, albefa, a0, a, c, d, epsimin
         )
-        super().__init__(params, defaults, a0, a, c, d, epsimin)
-        self.albefa, self.raa0eps, self.raaeps, self.max_inner = albefa, raa0eps, raaeps, max_inner
+        self.raa0eps, self.raaeps, self.max_inner = raa0eps, raaeps, max_inner
 
     @torch.no_grad()
     def step(self, closure):
@@ -504,12 +508,7 @@ class GCMMA(_MMABase):
         span = torch.clamp(xmax - xmin, min=1e-5)
         raa0 = max(self.raa0eps, 0.1 / n * float(df0.abs() @ span))
         raa = torch.clamp(0.1 / n * (dg.abs() @ span), min=self.raaeps)
-        alfa = torch.maximum(
-            torch.maximum(low + self.albefa * (x - low), x - h["move"] * (xmax - xmin)), xmin
-        )
-        beta = torch.minimum(
-            torch.minimum(upp - self.albefa * (upp - x), x + h["move"] * (xmax - xmin)), xmax
-        )
+        alfa, beta = self._move_limits(x, low, upp, xmin, xmax, h["move"])
         a0, a, c, d = self._constants(m, x)
 
         def solve_sub(raa0, raa):

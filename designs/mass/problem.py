@@ -47,7 +47,12 @@ class MassProblem:
     weights : (ω₁, ω₂[, ω₃]); defaults per objective.
     contact_tol : vertices within this height of the lowest one touch the ground (stand), as
         a fraction of the size.
-    method, subspace, tau, tol, max_evals : optimizer settings.
+    method, subspace, tau, max_evals, max_outer : optimizer settings (outer iterations are
+        short here, a step or two each, so the evaluation budget is the binding one).
+    tol : the run has converged when an outer iteration of the subspace method (a step of the
+        full-space method) lowers f by less than ``tol`` relative. These objectives approach
+        their minimum only asymptotically: the centre of mass keeps sinking, the inertia
+        ratios keep falling while walls saturate at their bounds, so ∇f → 0 only in the limit.
     gtol : stationarity tolerance ‖∇f‖ of the optimizer (in the current space's variables).
     """
 
@@ -63,9 +68,10 @@ class MassProblem:
     method: str = "qn"
     subspace: bool = True
     tau: float = 0.75
-    tol: float = 1e-6
+    tol: float = 1e-4
     max_evals: int = 300
     gtol: float = 1e-12
+    max_outer: int = 300
 
     def __post_init__(self):
         if self.objective not in OBJECTIVES:
@@ -266,6 +272,7 @@ def run(problem: MassProblem, mesh, callback=None) -> MassResult:
         tau=problem.tau,
         tol=problem.tol,
         max_evals=problem.max_evals,
+        max_outer=problem.max_outer,
         recentre=shell.recentre,
         callback=callback,
         gtol=problem.gtol,

@@ -77,6 +77,7 @@ class OffsetShell:
         F = np.asarray(self.mesh.faces, dtype=np.int64)
         self.outer = torch.as_tensor(V)
         self.faces = torch.as_tensor(F)
+        self._outer_properties = None
         directions = offset_directions(self.mesh, smoothing)
         self.normals = torch.as_tensor(directions)
         size = float(np.ptp(V, axis=0).max())
@@ -127,9 +128,35 @@ class OffsetShell:
         return V, F
 
     def mass_properties(self, alpha: torch.Tensor, density: float = 1.0) -> dict:
-        """Volume, mass, centre and inertia of the hollow solid (differentiable in α)."""
-        V, F = self.surfaces(alpha)
-        return surface_mass_properties(V, F, density, check=False)
+        """Volume, mass, centre, inertia (about the centre) and surface area of the hollow
+        solid, differentiable in α.
+
+        The solid inside the outer surface minus the cavity inside the inner one: the outer
+        surface is fixed, so its moments are integrated once and only the inner surface per
+        call (half the work of integrating both surfaces of :meth:`surfaces`). Volumes, first
+        moments and second moments about the origin subtract; the inertia about the new centre
+        follows from the parallel-axis theorem."""
+        outer = self.outer_properties()
+        cavity = surface_mass_properties(self.inner(alpha), self.faces, 1.0, check=False)
+        eye = torch.eye(3, dtype=alpha.dtype, device=alpha.device)
+
+        def second_moment(mp):  # ∫ x xᵀ dV about the origin, from the inertia about the centre
+            inertia, c, v = mp["inertia"].to(alpha), mp["center"].to(alpha), mp["volume"]
+            sigma = 0.5 * torch.trace(inertia) * eye - inertia
+            return sigma + v.to(alpha) * torch.outer(c, c)
+
+        volume = outer["volume"].to(alpha) - cavity["volume"]
+        first = outer["volume"].to(alpha) * outer["center"].to(alpha)
+        center = (first - cavity["volume"] * cavity["center"]) / volume
+        sigma = second_moment(outer) - second_moment(cavity) - volume * torch.outer(center, center)
+        rho = torch.as_tensor(density, dtype=alpha.dtype, device=alpha.device)
+        return {
+            "volume": volume,
+            "mass": rho * volume,
+            "center": center,
+            "inertia": rho * (torch.trace(sigma) * eye - sigma),
+            "area": outer["area"].to(alpha) + cavity["area"],
+        }
 
     def folded_faces(self, alpha: torch.Tensor) -> int:
         """Inner-surface triangles whose orientation flipped against their outer twin (a fold
@@ -142,8 +169,11 @@ class OffsetShell:
         return int(((ni * no).sum(1) <= 0).sum())
 
     def outer_properties(self) -> dict:
-        """Mass properties of the full solid inside the outer surface (centre of buoyancy)."""
-        return surface_mass_properties(self.outer, self.faces, 1.0)
+        """Mass properties of the full solid inside the outer surface (centre of buoyancy);
+        computed once."""
+        if self._outer_properties is None:
+            self._outer_properties = surface_mass_properties(self.outer, self.faces, 1.0)
+        return self._outer_properties
 
 
 def _max_curvature(V, directions, neighbours) -> np.ndarray:

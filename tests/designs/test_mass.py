@@ -39,6 +39,16 @@ def test_hollow_mass_properties_match_trimesh():
     assert float(mp["volume"]) == pytest.approx(vol, rel=1e-12)
     np.testing.assert_allclose(mp["center"].detach().numpy(), com, atol=1e-10 * shell.size)
 
+    def about_com(m):  # inertia of one body about the hollow solid's centre (parallel axes)
+        d = m.center_mass - com
+        return m.moment_inertia + m.volume * (d @ d * np.eye(3) - np.outer(d, d))
+
+    inertia = about_com(outer) - about_com(inner)
+    np.testing.assert_allclose(
+        mp["inertia"].detach().numpy(), inertia, atol=1e-11 * np.abs(inertia).max()
+    )
+    assert float(mp["area"]) == pytest.approx(outer.area + inner.area, rel=1e-12)
+
 
 def test_mass_property_gradient():
     shell = OffsetShell(egg(subdivisions=1), n_harmonics=4)
@@ -60,27 +70,38 @@ def test_leaning_shape_made_to_stand():
     assert s["height_of_center"] < mesh.center_mass[2]
     assert r.wall.min() >= r.shell.clamp.lower.min() - 1e-12
     assert r.shell.folded_faces(r.alpha) == 0  # the inner surface stays a valid offset
-    sub = run(MassProblem("stand", n_harmonics=72, subspace=True, max_evals=120), mesh)
+    # with subspace projection at the defaults: converged (relative decrease below tol) and
+    # lower than the full-space result, whose saturated walls stop it at a stationary point
+    sub = run(MassProblem("stand", n_harmonics=72, subspace=True), mesh)
+    assert sub.optimizer.converged, sub.optimizer.reason
     assert sub.summary()["support_margin"] > 1.8
+    assert sub.optimizer.objective < r.optimizer.objective
+    assert sub.shell.folded_faces(sub.alpha) == 0
 
 
-def test_egg_floats_upright():
+@pytest.mark.parametrize("subspace", [True, False])
+def test_egg_floats_upright(subspace):
     """A 100 mm PLA (1240 kg/m³) egg in water: neutral buoyancy, centre of mass under the centre of
     buoyancy and at least the 2 mm margin below it."""
-    r = run(MassProblem("float", density=1240.0, fluid_density=1000.0, margin=2.0), egg())
+    p = MassProblem("float", density=1240.0, fluid_density=1000.0, margin=2.0, subspace=subspace)
+    r = run(p, egg())
     s = r.summary()
-    assert r.optimizer.converged
+    assert r.optimizer.converged, r.optimizer.reason
     assert abs(s["buoyancy_rel_error"]) < 1e-6
     assert s["xy_offset_to_buoyancy"] < 1e-6
     assert s["buoyancy_above_mass"] >= 2.0 - 1e-3
     assert r.shell.folded_faces(r.alpha) == 0
 
 
-def test_spin_objective_improves():
+@pytest.mark.parametrize("subspace", [True, False])
+def test_spin_objective_improves(subspace):
+    """Spinning: both methods converge at the defaults (within the budget), lower the objective
+    and bring the centre of mass closer to the spin axis."""
     mesh = leaning_shape(height=30.0, radius=25.0, lean=0.1, subdivisions=2)
-    r = run(MassProblem("spin", n_harmonics=16, subspace=False, max_evals=60), mesh)
+    r = run(MassProblem("spin", n_harmonics=16, subspace=subspace), mesh)
     s = r.summary()
     phi0 = np.asarray(s["initial"]["properties"])
+    assert r.optimizer.converged, r.optimizer.reason
     assert r.optimizer.objective < r.optimizer.history["objective"][0]
     assert s["axis_offset"] < np.hypot(phi0[0], phi0[1])
 

@@ -144,3 +144,59 @@ def test_clear_errors():
         minimize_properties(phi, x0, targets=[1.0, 1.0, 1.0])
     with pytest.raises(TorchFEMError, match="tau"):
         minimize_properties(phi, x0, targets=[1.0, 1.0], tau=1.5)
+
+
+def test_transported_curvature_is_the_change_of_variables():
+    """Where the basis changes, dφ = G_old dβ_old = G_new dβ_new, so the quadratic model
+    ½ dβᵀ H⁻¹ dβ must be the same function of dφ before and after: H_new = T H Tᵀ with
+    T = G_new⁻¹ G_old."""
+    from torchfem.optim.subspace import _transport
+
+    g = torch.Generator().manual_seed(4)
+    L = torch.randn(3, 3, generator=g)
+    H = L @ L.T + 0.1 * torch.eye(3)
+    G_old = torch.eye(3) + 0.4 * torch.randn(3, 3, generator=g)
+    G_new = torch.diag(torch.tensor([2.0, 0.5, 3.0]))
+    H_new = _transport(H, G_old, G_new)
+    d_old = torch.randn(3, generator=g)
+    d_new = torch.linalg.solve(G_new, G_old @ d_old)
+    q_old = d_old @ torch.linalg.solve(H, d_old)
+    q_new = d_new @ torch.linalg.solve(H_new, d_new)
+    assert float(q_new) == pytest.approx(float(q_old), rel=1e-12)
+    # a property without gradient in the new subspace: its β keeps the mean curvature scale
+    G_new[1, 1] = 0.0
+    H_new = _transport(H, G_old, G_new)
+    assert float(H_new[1, 1]) > 0 and float(H_new[1, [0, 2]].abs().max()) == 0.0
+    assert bool((torch.linalg.eigvalsh(H_new) > 0).all())
+
+
+def test_objective_without_interior_minimum_converges_in_subspaces():
+    """φ = A atan(x + o) saturates like walls at their bounds; f = φ₀² + φ₁² + 0.05 φ₂ has no
+    interior minimum (φ₂ keeps falling as x grows), so ∇f → 0 only in the limit and every
+    subspace decorrelates after a few steps. With the curvature carried across outer
+    iterations and the relative-decrease stop the subspace run converges at the defaults, as
+    low as full-space BFGS; without them it ended rank-deficient and unconverged."""
+    m = 30
+    g = torch.Generator().manual_seed(3)
+    A = torch.randn(3, m, generator=g)
+    off = torch.randn(m, generator=g)
+    phi = lambda x: A @ torch.atan(x + off) + torch.tensor([0.5, -0.3, 0.0])
+    f = lambda p: p[0] ** 2 + p[1] ** 2 + 0.05 * p[2]
+    runs = {
+        sub: minimize_properties(
+            phi,
+            torch.zeros(m),
+            objective=f,
+            scales=[1.0] * 3,
+            method="qn",
+            subspace=sub,
+            tol=1e-6,
+            max_evals=300,
+        )  # fmt: skip
+        for sub in (True, False)
+    }
+    for r in runs.values():
+        assert r.converged and r.reason == "tolerance", r.reason
+        assert r.n_full + r.n_sub < 300
+    assert runs[True].objective <= runs[False].objective + 1e-6
+    assert runs[True].outer_iterations > 1

@@ -7,6 +7,11 @@ optimizing all of α, each outer iteration builds a local basis B (m × k) from 
 solution of (∂φ/∂α) B̃ = I_k, B = B̃ diag(γ), and optimizes k parameters β with α = α₀ + Bβ.
 Each β_i then steers one property φ_i. The inner loop stops at a minimum, or when the diagonal
 dominance of G = ∂φ/∂β drops below τ (the β's no longer act independently); B is rebuilt there.
+With BFGS on a general objective f(φ) the inverse Hessian is carried into the new subspace
+(re-expressed in its β, see ``_transport``) instead of restarting from a scaled identity: where a
+minimum is approached only asymptotically (shape walls saturating at their bounds) every
+subspace decorrelates after a step or two, and restarts would throw the curvature away each
+time. Least squares restart (a fresh subspace's Gauss–Newton Hessian is isotropic in β).
 
 :func:`minimize_properties` runs it (``subspace=True``) or a plain full-space method for
 comparison (``subspace=False``), with Levenberg–Marquardt (``method="lm"``, least squares only) or
@@ -23,6 +28,7 @@ from __future__ import annotations
 
 import math
 import time
+import warnings
 from collections.abc import Callable
 from dataclasses import dataclass, field
 
@@ -131,6 +137,7 @@ class _Evaluator:
         self.n_full = 0
         self.n_sub = 0
         self.k = k_expected
+        self.batched = True
 
     def __call__(self, x: torch.Tensor, origin=None, basis=None):
         x = x.detach().requires_grad_(True)
@@ -143,19 +150,41 @@ class _Evaluator:
                 phi_d = phi.detach()
                 jac = None
             else:
-                rows = []
-                for i in range(len(phi)):
-                    (g,) = torch.autograd.grad(
-                        phi[i], x, retain_graph=i < len(phi) - 1, allow_unused=True
-                    )
-                    rows.append(torch.zeros_like(x) if g is None else g)
-                jac = torch.stack(rows)
+                jac = self._jacobian(phi, x)
                 phi_d = phi.detach()
         if basis is None:
             self.n_full += 1
         else:
             self.n_sub += 1
         return phi_d, jac
+
+    def _jacobian(self, phi: torch.Tensor, x: torch.Tensor) -> torch.Tensor:
+        """(k, len(x)): the k backward passes as one batched (vmap-ed) backward where every op
+        of the graph has a batching rule (10–20 % faster for the mass properties), else row
+        by row."""
+        if not phi.requires_grad:
+            return torch.zeros(len(phi), len(x), dtype=x.dtype, device=x.device)
+        if self.batched and len(phi) > 1:
+            eye = torch.eye(len(phi), dtype=phi.dtype, device=phi.device)
+            try:
+                with warnings.catch_warnings():
+                    # a missing batching rule means a slow per-row fallback: use ours instead
+                    warnings.simplefilter("error", UserWarning)
+                    (g,) = torch.autograd.grad(
+                        phi, x, eye, retain_graph=True, is_grads_batched=True, allow_unused=True
+                    )
+                return (
+                    torch.zeros(len(phi), len(x), dtype=x.dtype, device=x.device)
+                    if g is None
+                    else g
+                )
+            except (RuntimeError, UserWarning, NotImplementedError):
+                self.batched = False
+        rows = []
+        for i in range(len(phi)):
+            (g,) = torch.autograd.grad(phi[i], x, retain_graph=i < len(phi) - 1, allow_unused=True)
+            rows.append(torch.zeros_like(x) if g is None else g)
+        return torch.stack(rows)
 
 
 class _Objective:
@@ -219,7 +248,8 @@ def minimize_properties(
     subspace : project to local k-dimensional subspaces (True) or optimize all of x (False).
     tau : diagonal-dominance threshold of G = ∂φ/∂β below which B is recomputed (0.5 < τ < 1).
     tol : convergence: every scaled residual |φ_i − φ*_i|/s_i ≤ tol (least squares), or a
-        relative objective decrease below ``tol`` over an outer iteration (general objective).
+        relative objective decrease below ``tol`` over an outer iteration, however it ended
+        (general objective; over one step in the full space).
     gtol : convergence at a stationary point: ‖∇f‖ ≤ gtol.
     max_outer, max_inner, max_evals : budgets (outer iterations, steps per subspace, total
         evaluations of φ).
@@ -359,6 +389,7 @@ def _run_subspace(
     gamma = w * s
     sub = _SubState(state)
     f_outer = state.f
+    H = None  # BFGS inverse Hessian of the last subspace, in its β coordinates
     for outer in range(max_outer):
         why = state.done(tol, gtol)
         if why:
@@ -384,9 +415,19 @@ def _run_subspace(
             state.reason = "rank-deficient"  # the properties became locally dependent
             return
         state.outer += 1
+        G_end = sub.J if H is not None else None
         sub.start(state, B)
-        step = _lm if method == "lm" else _bfgs
-        inner = step(sub, ev, obj, tol, gtol, max_evals, space="sub", tau=tau, max_steps=max_inner)
+        if method == "qn":
+            sub.H = None if H is None else _transport(H, G_end, sub.J)
+            inner = _bfgs(sub, ev, obj, tol, gtol, max_evals, "sub", tau, max_inner)
+            # least squares restart from a scaled identity: in a fresh subspace G = diag(γ),
+            # so the Gauss–Newton Hessian 2 GᵀWG/s² is isotropic and a stale model only hurts
+            # (the 64-harmonic bar needed 39 evaluations with it, 16 without); a general
+            # objective's curvature in φ is unknown and worth keeping
+            keep = obj.user is not None and inner != "stalled"
+            H = sub.H if keep else None
+        else:
+            inner = _lm(sub, ev, obj, tol, gtol, max_evals, "sub", tau, max_inner)
         state.x = sub.origin + B @ sub.x
         state.phi, state.f, state.df = sub.phi, sub.f, sub.df
         if inner in ("tolerance",):
@@ -395,14 +436,20 @@ def _run_subspace(
         if inner == "budget":
             state.reason = "budget"
             return
-        if inner != "decorrelated":
-            # an outer iteration that ends at a subspace minimum without progress: stop (for a
-            # general objective "progress" is a relative decrease of at least tol)
-            rel = tol if obj.user is not None else 1e-12
-            if f_outer - state.f <= rel * max(abs(f_outer), 1e-300):
-                why = state.done(tol, gtol)
-                state.reason = why or "stalled"
-                return
+        progress = f_outer - state.f
+        if obj.user is not None and progress <= tol * max(abs(f_outer), 1e-300):
+            # a general objective has converged when an outer iteration, however it ended,
+            # lowers f by less than tol relative (the function tolerance of quasi-Newton
+            # codes): its minimum may lie where the properties stop being independently
+            # controllable (walls saturated at their bounds), where ∇f → 0 only in the limit
+            # and every subspace decorrelates after a step or two
+            stalled = inner == "stalled" and progress <= 0
+            state.reason = state.done(tol, gtol) or ("stalled" if stalled else "tolerance")
+            return
+        if obj.user is None and inner != "decorrelated" and progress <= 1e-12 * abs(f_outer):
+            # a subspace minimum without progress: stop
+            state.reason = state.done(tol, gtol) or "stalled"
+            return
         f_outer = state.f
     state.reason = "budget"
 
@@ -483,18 +530,51 @@ def _lm(state, ev, obj, tol, gtol, max_evals, space, tau, max_steps):
     return "steps"
 
 
+def _transport(H: torch.Tensor, G_old: torch.Tensor, G_new: torch.Tensor) -> torch.Tensor | None:
+    """Carry a BFGS inverse Hessian from one subspace to the next.
+
+    f depends on β only through φ, and to first order dφ = G_old dβ_old = G_new dβ_new at the
+    point where the basis changes, so dβ_new = T dβ_old with T = G_new⁺ G_old and the inverse
+    Hessian becomes T H Tᵀ (the change of variables of a quadratic model). Coordinates that T
+    does not reach (a property that was inactive before) get the mean curvature scale of the
+    others. Returns None (restart from a scaled identity) if the result is not positive
+    definite.
+    """
+    T = torch.linalg.pinv(G_new) @ G_old
+    H_new = T @ H @ T.T
+    H_new = 0.5 * (H_new + H_new.T)
+    reached = T.abs().sum(1) > 1e-12 * float(T.abs().max().clamp_min(1e-300))
+    if not reached.any():
+        return None
+    if not reached.all():
+        scale = float(torch.diagonal(H_new)[reached].mean())
+        H_new[~reached, :] = 0.0
+        H_new[:, ~reached] = 0.0
+        idx = torch.nonzero(~reached).flatten()
+        H_new[idx, idx] = scale
+    ev = torch.linalg.eigvalsh(H_new)
+    if not bool(torch.isfinite(ev).all()) or float(ev.min()) <= 1e-12 * float(ev.max()):
+        return None
+    return H_new
+
+
 def _bfgs(state, ev, obj, tol, gtol, max_evals, space, tau, max_steps):
-    """BFGS on the inverse Hessian with Armijo backtracking; the first step is scaled so it
-    changes f by a fraction of its value (the usual Nocedal–Wright start)."""
+    """BFGS on the inverse Hessian with Armijo backtracking. The start is ``state.H`` when set
+    (the curvature carried over from the previous subspace), else a scaled identity whose first
+    step changes f by a fraction of its value (the usual Nocedal–Wright start); the final
+    inverse Hessian is left in ``state.H``."""
     n = len(state.x)
-    H = None
+    H = getattr(state, "H", None)
+    first = H is None
     g = state.J.T @ state.df
+    why = None
     for _ in range(max_steps):
         why = state.done(tol, gtol)
         if why:
-            return why
+            break
         if tau is not None and diagonal_dominance(state.J, state.active) < tau:
-            return "decorrelated"
+            why = "decorrelated"
+            break
         if H is None:
             first = True
             gn = float(g.norm())
@@ -509,7 +589,8 @@ def _bfgs(state, ev, obj, tol, gtol, max_evals, space, tau, max_steps):
         a = 1.0
         while True:
             if ev.n_full + ev.n_sub >= max_evals:
-                return "budget"
+                why = "budget"
+                break
             x_new = state.x + a * p
             phi, J = _eval(ev, state, x_new, space)
             f_new = math.inf if J is None else obj.value_and_grad(phi)[0]
@@ -517,7 +598,10 @@ def _bfgs(state, ev, obj, tol, gtol, max_evals, space, tau, max_steps):
                 break
             a *= 0.3
             if a < 1e-10:
-                return "stalled"
+                why = "stalled"
+                break
+        if why:
+            break
         df = obj.value_and_grad(phi)[1]
         g_new = J.T @ df
         sk, yk = x_new - state.x, g_new - g
@@ -530,6 +614,11 @@ def _bfgs(state, ev, obj, tol, gtol, max_evals, space, tau, max_steps):
             I = torch.eye(n, dtype=g.dtype, device=g.device)
             V = I - rho * torch.outer(sk, yk)
             H = V @ H @ V.T + rho * torch.outer(sk, sk)
+        f_old = state.f
         state.accept(x_new, phi, J, f_new, df, space)
         g = g_new
-    return "steps"
+        if space == "full" and obj.user is not None and f_old - f_new <= tol * abs(f_old):
+            why = "tolerance"  # the function tolerance of a general objective, per step
+            break
+    state.H = H
+    return why or "steps"

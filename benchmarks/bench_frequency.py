@@ -95,37 +95,41 @@ def frequency_table(model, base: dict, starts: int, algos=("lm", "qn")):
     return rows
 
 
-def mass_table():
-    """Table 4. A run converged when the optimizer stopped at a stationary point (not at its
-    budget, not stalled) with the centre of mass over the support (stand) or neutral buoyancy
-    within 1e-4 (float). The leaning egg also runs with subspace settings that let it
-    converge (τ = 0.5, ‖∇f‖ ≤ 1e-7; see docs/mass.md for why the defaults do not)."""
+def mass_table(repeats: int = 1):
+    """Table 4 with the three mass objectives, 72 parameters, at the defaults of
+    :class:`~designs.mass.MassProblem`. A run converged when the optimizer met its tolerance
+    (not its budget, not stalled) and the result does what it should: the centre of mass over
+    the support (stand), neutral buoyancy within 1e-4 (float), the centre of mass closer to the
+    spin axis than at the start (spin). Times are the median of ``repeats`` runs."""
     rows = []
+    top = leaning_shape(height=30.0, radius=25.0, lean=0.1, subdivisions=3)
     cases = [
-        ("Egg (float)", "float", egg(), False, {}),
-        ("Egg (float)", "float", egg(), True, {}),
-        ("Leaning egg (stand)", "stand", leaning_shape(lean=0.5), False, {}),
-        ("Leaning egg (stand)", "stand", leaning_shape(lean=0.5), True, {}),
-        ("Leaning egg (stand)", "stand", leaning_shape(lean=0.5), True, {"tau": 0.5, "gtol": 1e-7}),
+        ("Egg, 100 mm, PLA (float)", "float", egg()),
+        ("Leaning egg (stand)", "stand", leaning_shape(lean=0.5)),
+        ("Squat top (spin)", "spin", top),
     ]
-    for model, objective, shape, subspace, extra in cases:
-        p = MassProblem(objective, n_harmonics=72, subspace=subspace, **extra)
-        r, wall, cpu = _timed(lambda p=p, shape=shape: run_mass(p, shape))
-        s = r.summary()
-        ok = r.optimizer.converged and (
-            s.get("support_margin", 1.0) > 0 and abs(s.get("buoyancy_rel_error", 0)) < 1e-4
-        )
-        variant = ("SP" if subspace else "Full") + "+CM"
-        if extra:
-            variant += " (" + ", ".join(f"{k}={v:g}" for k, v in extra.items()) + ")"
-        rows.append(
-            _row(
+    for model, objective, shape in cases:
+        for subspace in (False, True):
+            p = MassProblem(objective, n_harmonics=72, subspace=subspace)
+            timed = [_timed(lambda p=p, shape=shape: run_mass(p, shape)) for _ in range(repeats)]
+            r = timed[0][0]
+            wall = float(np.median([t[1] for t in timed]))
+            cpu = float(np.median([t[2] for t in timed]))
+            s = r.summary()
+            if objective == "spin":
+                q0 = s["initial"]["properties"]
+                good = s["axis_offset"] < float(np.hypot(q0[0], q0[1]))
+            else:
+                good = (
+                    s.get("support_margin", 1.0) > 0 and abs(s.get("buoyancy_rel_error", 0)) < 1e-4
+                )
+            row = _row(
                 model,
                 "QN (72)",
-                variant,
+                ("SP" if subspace else "Full") + "+CM",
                 [
                     {
-                        "converged": ok,
+                        "converged": bool(r.optimizer.converged and good),
                         "reason": r.optimizer.reason,
                         "objective": float(r.optimizer.objective),
                         "wall_s": wall,
@@ -135,7 +139,7 @@ def mass_table():
                     }
                 ],
             )
-        )
+            rows.append(row)
     return rows
 
 
@@ -217,7 +221,7 @@ def main(argv=None):
             flush=True,
         )
     if "4" in tables:
-        rows = mass_table()
+        rows = mass_table(repeats=1 if args.quick else 3)
         out["table4"] = rows
         print("Table 4 (mass properties, 72 parameters)\n\n" + markdown(rows), flush=True)
     if args.json:

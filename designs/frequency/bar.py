@@ -13,6 +13,7 @@ core eigen-solve.
 
 from __future__ import annotations
 
+import warnings
 from dataclasses import dataclass
 from functools import cached_property
 
@@ -187,8 +188,6 @@ class ExtrudedBar:
         ``grad=False`` returns detached eigenvalues; :meth:`eigenvalues_with_grad` then attaches
         the gradient to the few that are needed.
         """
-        from torchfem.linalg.eigen import eigsh
-
         x = self.nodes(alpha)
         with torch.no_grad():
             coords = x.detach()[self.cells]
@@ -205,8 +204,10 @@ class ExtrudedBar:
         # but lets Lanczos miss one member of a degenerate pair (seen on the bells)
         # M = M₁ ⊗ I₃ (the wedge mass ρ∫NᵀN per component): ARPACK's ~4 M-products per solve
         # then cost a ninth of the memory traffic (0.25 s of ~1 s per eigen-solve at 7k dofs)
-        pairs = eigsh(pattern, K, M, n + 6, sigma=sigma, backend="splu", mass_block=3)
+        pairs = _eigsh_whole_clusters(pattern, K, M, n + 6, sigma)
         lam = pairs.eigenvalues[6:]
+        if len(lam) == 0:
+            raise TorchFEMError(f"no whole cluster of elastic modes among the first {n}: ask more")
         if float(lam[0]) <= 1e-6 * float(lam[-1]):
             raise TorchFEMError("more than 6 zero-frequency modes: the bar is not connected")
         V = pairs.eigenvectors[:, 6:].reshape(self.n_nodes, 3, -1)
@@ -333,3 +334,30 @@ def _mirror_map(x: np.ndarray, axis: int = 1) -> np.ndarray | None:
     if d.max() > 1e-9 * scale:
         return None
     return idx
+
+
+def _eigsh_whole_clusters(pattern, K, M, k, sigma):
+    """``eigsh`` for the bar models, which handle repeated eigenvalues themselves: a trailing
+    cluster that continues beyond the k requested (mode pairs of symmetric bars and bells) is
+    dropped, so every returned cluster is whole and its mean exact, instead of warning. The
+    counted modes sit well below the spares at the end (``extra_modes``), and a caller left with
+    too few modes says so."""
+    from torchfem.linalg.eigen import ClusterCutWarning, Eigenpairs, eigenvalue_clusters, eigsh
+
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always", ClusterCutWarning)
+        pairs = eigsh(pattern, K, M, k, sigma=sigma, backend="splu", mass_block=3)
+    cut = False
+    for w in caught:  # pass on every other warning unchanged
+        if issubclass(w.category, ClusterCutWarning):
+            cut = True
+        else:
+            warnings.warn_explicit(w.message, w.category, w.filename, w.lineno)
+    if not cut:
+        return pairs
+    stop = k - 1  # the last eigenvalue's partners lie beyond k
+    for group in eigenvalue_clusters(pairs.eigenvalues.detach()):
+        if k - 1 in group:
+            stop = group[0]
+    keep = slice(0, stop)
+    return Eigenpairs(pairs.eigenvalues[keep], pairs.eigenvectors[:, keep])

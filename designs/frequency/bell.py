@@ -229,6 +229,7 @@ def run_bell(problem: BellProblem, callback=None):
     props = FrequencyProperties(
         bell, len(problem.targets), "all", problem.lock, problem.extra_modes
     )
+    _check_pairs_locked(bell, problem)
     targets, scales = props.targets_and_scales(problem.targets)
     opt = minimize_properties(
         props,
@@ -260,6 +261,26 @@ def run_bell(problem: BellProblem, callback=None):
         optimizer=opt,
         seconds=time.perf_counter() - t0,
     )
+
+
+def _check_pairs_locked(bell: OffsetSolid, problem: BellProblem) -> None:
+    """Refuse targets that would split a degenerate pair of the start shape: only the pair's
+    mean is differentiable there (and a round bell keeps its pairs), so two counted members of
+    one pair must be locked to one tone."""
+    from torchfem.linalg.eigen import eigenvalue_clusters
+
+    k = len(problem.targets)
+    m = bell.modes(torch.zeros(bell.n_params, dtype=torch.float64), k + problem.extra_modes, False)
+    locked = set(problem.lock)
+    for group in eigenvalue_clusters(m.eigenvalues.detach(), 1e-7):
+        inside = tuple(i for i in group if i < k)
+        if len(inside) >= 2 and not (len(inside) == 2 and inside in locked):
+            f = float(m.frequencies[inside[0]])
+            raise TorchFEMError(
+                f"modes {', '.join(map(str, inside))} of the bell are a degenerate pair at "
+                f"{f:.1f} Hz: give them one target and lock them (lock=({inside[0]}, "
+                f"{inside[1]}), CLI --lock {inside[0]},{inside[1]})"
+            )
 
 
 def rim_amplitudes(bell: OffsetSolid, modes, angle: float = 0.0) -> np.ndarray:

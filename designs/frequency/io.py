@@ -34,6 +34,10 @@ def height_map(bar, thickness, cell: float, points=None) -> tuple[np.ndarray, tu
 
 def to_result(result) -> Result:
     """The :class:`~designs.result.Result` of a :class:`~designs.frequency.FrequencyResult`."""
+    from .bell import OffsetSolid
+
+    if isinstance(result.bar, OffsetSolid):
+        return _bell_result(result)
     p, bar = result.problem, result.bar
     V, F = bar.surface(result.alpha)
     cage = hasattr(bar, "outline_points")
@@ -90,6 +94,58 @@ def to_result(result) -> Result:
             "alpha": "design parameters (manifold-harmonic coefficients or cage dofs, m)",
             "frequencies": "computed elastic mode frequencies (Hz)",
             **extra_desc,
+        },
+        length_unit="m",
+    )
+
+
+def _bell_result(result) -> Result:
+    """A bell is a surface, not a plate: ``nodes``/``faces`` hold its closed surface (outer,
+    inner and lip), ``wall`` the thickness per outer vertex; ``density`` is one cell over the
+    bounding box holding the solid fraction (as for mass designs)."""
+    p, bell, opt = result.problem, result.bar, result.optimizer
+    V, F = bell.surface(result.alpha)
+    lo, hi = V.min(0), V.max(0)
+    fraction = float(bell.volume(result.alpha)) / float(np.prod(hi - lo))
+    return Result(
+        design="frequency",
+        density=np.full((1, 1, 1), fraction),
+        cell_size=tuple((hi - lo).tolist()),
+        origin=tuple(lo.tolist()),
+        problem={"shape": "bell", **p.to_dict()},
+        settings={
+            "method": p.method,
+            "subspace": p.subspace,
+            "tau": p.tau,
+            "tol": p.tol,
+            "max_evals": p.max_evals,
+        },
+        summary={**result.summary(), "spectrum": spectrum_dict(result)},
+        history={
+            "objective": opt.history["objective"],
+            "space": opt.history["space"],
+            "time_s": opt.history["time"],
+        },
+        timings={"total_s": result.seconds},
+        fields={
+            "nodes": V,
+            "faces": F.astype(np.int64),
+            "wall": result.thickness,
+            "outer_points": bell.points,
+            "outer_triangles": bell.triangles,
+            "inner_points": bell.inner(result.alpha).detach().numpy(),
+            "alpha": result.alpha.numpy(),
+            "frequencies": result.frequencies,
+        },
+        field_descriptions={
+            "nodes": "closed surface of the bell, vertices (n, 3) in metres",
+            "faces": "closed surface triangles (f, 3)",
+            "wall": "wall thickness per outer-surface vertex (m)",
+            "outer_points": "outer surface vertices (n, 3), m (fixed)",
+            "outer_triangles": "outer (and inner) surface triangles (t, 3)",
+            "inner_points": "inner surface vertices (n, 3), m (tuned)",
+            "alpha": "design parameters (manifold-harmonic coefficients, m)",
+            "frequencies": "computed elastic mode frequencies (Hz)",
         },
         length_unit="m",
     )

@@ -111,20 +111,34 @@ def plot_spectrum(path, result, amplitudes=None, title=None) -> Path:
 
 def write_outputs(out, result, *, strike=None, duration=2.0) -> dict:
     """Spectrum JSON and plot, and the struck sound as WAV, into directory ``out``. Returns the
-    written paths by name. The strike point defaults to 15 % of the length off the centre of the
-    outline's bounding box: near the fundamental's antinode, off the centre node of the second
-    bending mode."""
+    written paths by name.
+
+    A bar is struck vertically on its top face; the strike point (x, y) defaults to 15 % of the
+    length off the centre of the outline's bounding box: near the fundamental's antinode, off
+    the centre node of the second bending mode. A bell (:class:`~designs.frequency.OffsetSolid`)
+    is struck radially at the lip (``strike`` is then the angle in radians, default 0) and rings
+    twice as long (t60 = 3 s)."""
     import torch
+
+    from .bell import OffsetSolid, rim_amplitudes
 
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     bar, alpha = result.bar, result.alpha
     with torch.no_grad():
         modes = bar.modes(alpha, len(result.frequencies))
-    lo, hi = bar.points.min(0), bar.points.max(0)
-    point = (lo + hi) / 2 + np.array([0.15 * (hi - lo)[0], 0.0]) if strike is None else strike
-    amp = strike_amplitudes(bar, alpha, modes, point)
-    wav = write_wav(out / "sound.wav", synthesize(result.frequencies, amp, duration=duration))
+    if isinstance(bar, OffsetSolid):
+        amp = rim_amplitudes(bar, modes, 0.0 if strike is None else float(strike))
+        t60 = 3.0
+    else:
+        lo, hi = bar.points.min(0), bar.points.max(0)
+        point = (lo + hi) / 2 + np.array([0.15 * (hi - lo)[0], 0.0]) if strike is None else strike
+        amp = strike_amplitudes(bar, alpha, modes, point)
+        t60 = 1.5
+    # one amplitude per computed mode (a re-solve may drop a trailing cut cluster)
+    amp = np.concatenate([amp, np.zeros(len(result.frequencies))])[: len(result.frequencies)]
+    signal = synthesize(result.frequencies, amp, duration=duration, t60=t60)
+    wav = write_wav(out / "sound.wav", signal)
     return {
         "spectrum_json": str(write_spectrum_json(out / "spectrum.json", result)),
         "spectrum_png": str(plot_spectrum(out / "spectrum.png", result, amp)),

@@ -94,7 +94,9 @@ def test_frequency_gradient_matches_finite_differences():
         e = torch.zeros(3)
         e[j] = eps
         fd = (props(a.detach() + e) - props(a.detach() - e)) / (2 * eps)
-        torch.testing.assert_close(J[:, j], fd, rtol=1e-5, atol=1e-6 * float(phi.abs().max()))
+        torch.testing.assert_close(
+            J[:, j], fd, rtol=1e-5, atol=1e-6 * float(phi.detach().abs().max())
+        )
 
 
 def test_bar_tuned_to_a4_with_marimba_overtones():

@@ -83,3 +83,29 @@ def test_bell_errors():
         bell_surface(n_around=4)
     with pytest.raises(TorchFEMError, match="inside the bounds"):
         build_bell(BellProblem(wall=0.02, **SMALL))
+    # two counted members of a degenerate pair with different targets cannot be reached: only
+    # the pair's mean is differentiable, and the round bell keeps its pairs
+    with pytest.raises(TorchFEMError, match="degenerate pair .*--lock 0,1"):
+        run_bell(BellProblem(targets=(1000.0, 1100.0), lock=(), **SMALL))
+
+
+def test_cut_pair_is_dropped_without_warning():
+    """Asking for 3 modes of the bell cuts its second pair (modes 2, 3): the core eigen-solve
+    warns (ClusterCutWarning); the bell's modes, which handle pairs themselves, silently drop the
+    cut member and return whole pairs only."""
+    import warnings
+
+    from torchfem.linalg.eigen import ClusterCutWarning, eigsh
+
+    bell = build_bell(BellProblem(**SMALL))
+    a = torch.zeros(bell.n_params)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        m = bell.modes(a, 3)
+    assert len(m.frequencies) == 2
+    assert abs(float(m.frequencies[1] - m.frequencies[0])) < 1e-8 * float(m.frequencies[0])
+    K, M = (v.detach() for v in bell.matrices(a))
+    pattern = bell.assembler.pattern
+    sigma = -1e-5 * float((pattern.diagonal(K) / pattern.diagonal(M)).max())
+    with pytest.warns(ClusterCutWarning, match="continues beyond"):
+        eigsh(pattern, K, M, 9, sigma=sigma, backend="splu")

@@ -43,6 +43,14 @@ EIGEN_SPLU_DOFS = 10_000
 CLUSTER_RTOL = 1e-6
 
 
+class ClusterCutWarning(UserWarning):
+    """The last requested eigenvalue belongs to a repeated cluster that continues beyond it.
+
+    A caller that handles clusters itself (requests spare eigenpairs and drops a cut trailing
+    cluster) can silence exactly this warning with ``warnings.simplefilter("ignore",
+    ClusterCutWarning)``."""
+
+
 class Eigenpairs(NamedTuple):
     """Result of :func:`eigsh`: ``eigenvalues`` (k,) ascending, ``eigenvectors`` (n, k)
     M-orthonormal (VᵀMV = I)."""
@@ -136,6 +144,7 @@ def eigsh(
         warnings.warn(
             f"eigenvalue {k - 1} belongs to a repeated cluster that continues beyond the {k} "
             "requested: request more eigenpairs so that whole clusters are returned",
+            ClusterCutWarning,
             stacklevel=2,
         )
     return pairs

@@ -159,6 +159,99 @@ HEADER = (
 )
 
 
+LOOP_2D = ["352x176", "176x88"]  # the appearance design's fine and medium levels (62k cells)
+
+
+def _wall_pattern(shape, seed, torch):
+    """SIMP stiffness (penalty 3, E_min = 1e-9) of a Voronoi wall pattern between a solid deck
+    and bottom chord (the appearance design's "cells" look), sites every ~17 cells."""
+    nx, ny = shape
+    g = torch.Generator().manual_seed(seed)
+    sites = torch.rand(max(4, nx * ny // 300), 2, generator=g) * torch.tensor([nx, ny]).double()
+    ix, iy = torch.meshgrid(torch.arange(nx) + 0.5, torch.arange(ny) + 0.5, indexing="ij")
+    c = torch.stack([ix.reshape(-1), iy.reshape(-1)], 1).double()
+    d = torch.cdist(c, sites).topk(2, dim=1, largest=False).values
+    w = d[:, 1] - d[:, 0]
+    rho = torch.sigmoid((torch.quantile(w, 0.35) - w) / 0.7).reshape(nx, ny)
+    rho[:, int(0.96 * ny) :] = 1.0
+    rho[:, :2] = 1.0
+    return rho.reshape(-1)
+
+
+def design_loop_2d(shape, threads, steps=4):
+    """Successive solves of a 2D design loop (density moving 3% per step towards another
+    pattern): mean wall and CPU seconds per solve after the first, per backend."""
+    import time
+
+    import torch
+
+    torch.set_default_dtype(torch.float64)
+    torch.set_num_threads(threads)
+    sys.path.insert(0, str(ROOT))
+    from torchfem import Elasticity, Grid, Isotropic
+    from torchfem.linalg import PardisoCholesky
+
+    nx, ny = shape
+    model = Elasticity(Grid(shape), Isotropic(1.0, 0.3))
+    model.fix(box=([0, 0], [nx // 20, 0]))
+    model.fix(box=([nx - nx // 20, 0], [nx, 0]))
+    model.add_force(box=([0, ny], [nx, ny]), force=[0.0, -1.0])
+    rho0, rho1 = _wall_pattern(shape, 0, torch), _wall_pattern(shape, 1, torch)
+    designs = [
+        1e-9 + (1 - 1e-9) * ((1 - a) * rho0 + a * rho1) ** 3
+        for a in torch.linspace(0, 0.03 * (steps - 1), steps).tolist()
+    ]
+    asm = model.assembler
+    b = asm.reduce(model.forces).T.contiguous()
+    rows = []
+
+    def timed(name, fn):
+        walls, cpus, its, out = [], [], [], None
+        for s in designs:
+            t0, c0 = time.perf_counter(), time.process_time()
+            out, it = fn(s, out)
+            walls.append(time.perf_counter() - t0)
+            cpus.append(time.process_time() - c0)
+            its.append(it)
+        rows.append(
+            dict(
+                grid=f"{nx}x{ny}",
+                dofs=asm.pattern.n,
+                backend=name,
+                first=walls[0],
+                wall=sum(walls[1:]) / (steps - 1),
+                cpu=sum(cpus[1:]) / (steps - 1),
+                iterations=its[1:],
+            )
+        )
+
+    def pardiso_reused(s, prev):
+        with torch.no_grad():
+            return model.solve(s, backend="pardiso").u, None
+
+    def pardiso_fresh(s, prev):
+        chol = PardisoCholesky.from_pattern(asm.pattern)
+        with torch.no_grad():
+            chol.factor(asm.values(model.element_stiffness(s)))
+            return asm.expand(chol.solve(b).T.contiguous()), None
+
+    def multigrid(warm):
+        def run(s, prev):
+            full = (model.forces * ~model.fixed).T.contiguous()
+            mg = model.grid_multigrid(s)
+            x0 = None if (prev is None or not warm) else prev
+            x = mg.solve(full, rtol=1e-8, x0=x0)
+            return x, mg.info["iterations"]
+
+        return run
+
+    timed("pardiso (analysis reused)", pardiso_reused)
+    timed("pardiso (analysis each solve)", pardiso_fresh)
+    timed("multigrid cold, rtol 1e-8", multigrid(False))
+    timed("multigrid warm x0, rtol 1e-8", multigrid(True))
+    return rows
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description="torchfem core benchmark")
     ap.add_argument("--full", action="store_true", help="the full size sweep")
@@ -167,7 +260,25 @@ def main(argv=None):
     ap.add_argument("--timeout", type=float, default=900.0, help="seconds per case")
     ap.add_argument("--json", metavar="FILE", help="also write all rows as JSON")
     ap.add_argument("--case", nargs=2, metavar=("GRID", "BACKEND"), help=argparse.SUPPRESS)
+    ap.add_argument(
+        "--loop2d",
+        action="store_true",
+        help="only the 2D design-loop table (appearance sizes): per-solve wall and CPU time",
+    )
     args = ap.parse_args(argv)
+    if args.loop2d:
+        print("| grid | dofs | backend | first solve s | wall s/solve | CPU s/solve | CG its |")
+        print("|---|---|---|---|---|---|---|")
+        for g in LOOP_2D:
+            shape = tuple(int(v) for v in g.split("x"))
+            for r in design_loop_2d(shape, args.threads):
+                its = "—" if r["iterations"][0] is None else ", ".join(map(str, r["iterations"]))
+                print(
+                    f"| {r['grid']} | {r['dofs']:,} | {r['backend']} | {r['first']:.2f} | "
+                    f"{r['wall']:.2f} | {r['cpu']:.2f} | {its} |",
+                    flush=True,
+                )
+        return 0
     if args.case:
         shape = tuple(int(v) for v in args.case[0].split("x"))
         print(json.dumps(run_case(shape, args.case[1], args.threads)))

@@ -19,7 +19,7 @@ from .materials import Isotropic, Material
 from .mesh import Grid, Mesh
 
 _AXES = {"x": 0, "y": 1, "z": 2}
-_MG_KEYS = ("precision", "coarse_size", "degree")
+_MG_KEYS = ("precision", "coarse_size", "degree", "cycle")
 CELL_MATRIX_CACHE_BYTES = 512 * 2**20  # per-cell matrices of a Mesh are kept up to this size
 
 

@@ -1,14 +1,17 @@
 """Sparse linear algebra with autograd: solves and generalized eigenproblems."""
 
 from .backends import Solver, available_backends, factorize, pcg, register_backend
-from .eigen import Eigenpairs, cluster_means, eigenvalue_clusters, eigsh
+from .eigen import ClusterCutWarning, Eigenpairs, cluster_means, eigenvalue_clusters, eigsh
 from .multigrid import GridMultigrid  # registers the 'multigrid' backend
+from .pardiso import PardisoCholesky
 from .pattern import SparsePattern
 from .solve import solve
 
 __all__ = [
+    "ClusterCutWarning",
     "Eigenpairs",
     "GridMultigrid",
+    "PardisoCholesky",
     "SparsePattern",
     "Solver",
     "available_backends",

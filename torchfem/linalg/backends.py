@@ -11,7 +11,6 @@ from __future__ import annotations
 
 import importlib.util
 import os
-import weakref
 from collections.abc import Callable
 from dataclasses import dataclass, field
 
@@ -59,14 +58,25 @@ _INSTALL_HINT = {
 
 @dataclass
 class Solver:
-    """A prepared solver for one matrix. ``info`` collects statistics (iterations, residuals)."""
+    """A prepared solver for one matrix. ``info`` collects statistics (iterations, residuals).
 
-    apply: Callable[[torch.Tensor], torch.Tensor]
+    ``iterative`` solvers take a start ``x0`` (``apply(b, x0=x0)``): a design loop passes the
+    previous displacements, which differ little from the new ones. Direct solvers ignore it.
+    """
+
+    apply: Callable[..., torch.Tensor]
     name: str
     info: dict = field(default_factory=dict)
+    iterative: bool = False
 
-    def solve(self, b: torch.Tensor) -> torch.Tensor:
-        x = self.apply(b)
+    def solve(self, b: torch.Tensor, x0: torch.Tensor | None = None) -> torch.Tensor:
+        """x = A⁻¹ b for (n,) or (n, k) ``b``; ``x0`` (same shape) starts an iterative solver."""
+        if x0 is not None and self.iterative:
+            if x0.shape != b.shape:
+                raise TorchFEMError(f"x0 has shape {tuple(x0.shape)}, b has {tuple(b.shape)}")
+            x = self.apply(b, x0=x0.to(b))
+        else:
+            x = self.apply(b)
         if not torch.isfinite(x).all():
             raise UnderConstrainedError(
                 f"{self.name} solve produced non-finite values: the stiffness matrix is singular "
@@ -137,28 +147,14 @@ def _from_numpy(x: np.ndarray, like: torch.Tensor) -> torch.Tensor:
 # ---------------------------------------------------------------------------- direct backends
 @register_backend("pardiso")
 def _pardiso(pattern, values, **context):
-    """Intel MKL PARDISO (pypardiso), symmetric positive definite mode on the upper triangle."""
-    import scipy.sparse as sp
+    """Intel MKL PARDISO, symmetric positive definite mode on the upper triangle. The symbolic
+    analysis (fill-reducing ordering) is kept per pattern and reused by the next factorization
+    once this solver is released (:func:`torchfem.linalg.pardiso.pooled`): a design loop pays
+    it once."""
+    from .pardiso import pooled
 
-    _locate_mkl()  # before the import: pypardiso creates a solver when it is imported
-    from pypardiso import PyPardisoSolver
-
-    A = sp.triu(pattern.scipy(values), format="csr")
-    A.sort_indices()
-    ps = PyPardisoSolver(mtype=2)
-    ps.set_iparm(1, 1)  # use the iparm values below, not defaults
-    ps.set_iparm(2, 3)  # parallel nested dissection (METIS)
-    try:
-        ps.factorize(A)
-    except Exception as exc:  # pypardiso raises on non-positive pivots
-        raise UnderConstrainedError(f"PARDISO factorization failed: {exc}") from None
-
-    def apply(b):
-        return _from_numpy(ps.solve(A, _to_numpy(b)), b)
-
-    solver = Solver(apply, "pardiso")
-    weakref.finalize(solver, ps.free_memory, True)  # release MKL's factor with the solver
-    return solver
+    lease = pooled(pattern, values)
+    return Solver(lease.solve, "pardiso")  # the bound method keeps the lease
 
 
 def _locate_mkl() -> None:
@@ -201,13 +197,29 @@ def _cholmod(pattern, values, **context):
 
 
 # ---------------------------------------------------------------------------- iterative
-def pcg(matvec, b, precond, *, rtol=1e-10, max_iter=None, x0=None, name="pcg", info=None):
+def pcg(
+    matvec,
+    b,
+    precond,
+    *,
+    rtol=1e-10,
+    max_iter=None,
+    x0=None,
+    name="pcg",
+    info=None,
+    flexible=False,
+):
     """Preconditioned conjugate gradients on torch tensors, batched over right-hand sides.
 
     ``b`` is (n,) or (n, k); columns iterate together with their own step sizes. Stops when every
     column's recursive residual is below ``rtol`` · ‖b‖, then checks the *true* residual
     ‖b − A x‖ and raises :class:`ConvergenceError` if it is above 10 · rtol · ‖b‖ (a recursive
     residual can drift below tolerance while the true one does not).
+
+    ``flexible``: the Polak–Ribière step β = rₖ₊₁ᵀ(zₖ₊₁ − zₖ) / rₖᵀzₖ (Notay 2000, "Flexible
+    conjugate gradients"), equal to the usual one for a fixed SPD preconditioner but robust when
+    the preconditioner varies slightly between calls, as a float32 multigrid cycle on a
+    high-contrast (E_min = 1e-9) operator does.
     """
     vec = b.dim() == 1
     B = b[:, None] if vec else b
@@ -222,6 +234,7 @@ def pcg(matvec, b, precond, *, rtol=1e-10, max_iter=None, x0=None, name="pcg", i
     rz = (R * Z).sum(0)
     it = 0
     rel = torch.linalg.vector_norm(R, dim=0) / bnorm
+    restarts = 0
     while it < max_iter and (rel > rtol).any():
         AP = matvec(P)
         pAp = (P * AP).sum(0)
@@ -234,15 +247,29 @@ def pcg(matvec, b, precond, *, rtol=1e-10, max_iter=None, x0=None, name="pcg", i
         alpha = torch.where(live, rz / torch.where(live, pAp, 1.0), 0.0)
         X = X + alpha * P
         R = R - alpha * AP
+        Z_old = Z if flexible else None
         Z = precond(R)
         rz_new = (R * Z).sum(0)
-        P = Z + torch.where(live, rz_new / torch.where(live, rz, 1.0), 0.0) * P
+        num = (R * (Z - Z_old)).sum(0) if flexible else rz_new
+        P = Z + torch.where(live, num / torch.where(live, rz, 1.0), 0.0) * P
         rz = rz_new
         it += 1
         rel = torch.linalg.vector_norm(R, dim=0) / bnorm
+        if not (rel > rtol).any() and restarts < 3:
+            # residual replacement: on high-contrast operators the recursive residual drifts
+            # from the true one; when it claims convergence but the true one is not there,
+            # restart CG from the true residual (at most three times)
+            R_true = B - matvec(X)
+            true = torch.linalg.vector_norm(R_true, dim=0) / bnorm
+            if (true > 10 * rtol).any() and torch.isfinite(true).all():
+                restarts += 1
+                R, rel = R_true, true
+                Z = precond(R)
+                P = Z.clone()
+                rz = (R * Z).sum(0)
     true = torch.linalg.vector_norm(B - matvec(X), dim=0) / bnorm
     if info is not None:
-        info.update(iterations=it, residual=float(true.max()))
+        info.update(iterations=it, residual=float(true.max()), restarts=restarts)
     if not torch.isfinite(true).all() or (true > 10 * rtol).any():
         raise ConvergenceError(
             f"{name} did not converge: true relative residual {float(true.max()):.2e} after {it} "
@@ -260,18 +287,19 @@ def _pcg(pattern, values, *, rtol=1e-10, max_iter=None, **context):
         raise UnderConstrainedError("matrix has non-positive diagonal entries")
     info: dict = {}
 
-    def apply(b):
+    def apply(b, x0=None):
         return pcg(
             lambda x: A @ x,
             b,
             lambda r: inv_diag[:, None] * r,
             rtol=rtol,
             max_iter=max_iter,
+            x0=x0,
             name="pcg",
             info=info,
         )
 
-    return Solver(apply, "pcg", info)
+    return Solver(apply, "pcg", info, iterative=True)
 
 
 @register_backend("amg")
@@ -294,16 +322,17 @@ def _amg(pattern, values, *, rtol=1e-10, max_iter=None, near_nullspace=None, **c
         r_np = r.numpy()
         return torch.from_numpy(np.stack([M @ r_np[:, j] for j in range(r_np.shape[1])], 1))
 
-    def apply(b):
+    def apply(b, x0=None):
         x = pcg(
             matvec,
             b.detach().cpu().double(),
             precond,
             rtol=rtol,
             max_iter=max_iter,
+            x0=None if x0 is None else x0.detach().cpu().double(),
             name="amg",
             info=info,
         )
         return x.to(b)
 
-    return Solver(apply, "amg", info)
+    return Solver(apply, "amg", info, iterative=True)

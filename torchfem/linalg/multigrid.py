@@ -13,9 +13,9 @@ an axis with one cell is not coarsened (semi-coarsening).
 Fixed dofs: the prolongation is masked, ``P̃ = D P`` with ``D`` the free-dof mask, so the coarse
 operators are ``P̃ᵀ K P̃`` exactly; a dof whose diagonal vanishes (fixed, or touching only void
 cells) is an identity row. Smoother: Chebyshev polynomial in ``diag⁻¹ A`` (degree 2 by default,
-bounds from a few Lanczos steps); coarsest level: dense Cholesky. The V-cycle runs in float32
-by default inside a float64 conjugate gradient (:func:`torchfem.linalg.pcg`), which checks the
-true residual, so accuracy is that of the outer iteration.
+bounds from a few Lanczos steps); coarsest level: dense Cholesky; V- or W-cycles. The cycle
+runs in float32 by default inside a float64 conjugate gradient (:func:`torchfem.linalg.pcg`),
+which checks the true residual, so accuracy is that of the outer iteration.
 
 Vectors are node arrays ``(*node_shape, dim, k)`` — a reshape of the interleaved global dof
 layout ``(n_dofs, k)`` of :class:`~torchfem.Grid`, so no copies are needed at the boundary.
@@ -213,6 +213,8 @@ class GridMultigrid:
     precision : dtype of the V-cycle (default float32; the outer CG runs in the input's dtype).
     coarse_size : a level with at most this many dofs is solved by dense Cholesky.
     degree : Chebyshev smoother degree (pre- and post-smoothing).
+    cycle : ``"V"`` or ``"W"`` (two coarse corrections per level; fewer CG iterations on
+        thin-walled high-contrast 2D designs, about the same time, see docs/performance.md).
 
     Example
     -------
@@ -239,6 +241,7 @@ class GridMultigrid:
         precision: torch.dtype | None = torch.float32,
         coarse_size: int = 3000,
         degree: int = 2,
+        cycle: str = "V",
     ):
         self.shape = tuple(int(s) for s in shape)
         self.dim = len(self.shape)
@@ -247,6 +250,9 @@ class GridMultigrid:
         self.degree = int(degree)
         if self.degree < 1:
             raise TorchFEMError(f"Chebyshev degree must be >= 1, got {degree}")
+        if cycle not in ("V", "W"):
+            raise TorchFEMError(f"cycle must be 'V' or 'W', got {cycle!r}")
+        self.cycle = cycle
         node_shape = tuple(n + 1 for n in self.shape)
         free = ~fixed.reshape(*node_shape, self.dim)
         if (Ke is None) == (cell_matrices is None):
@@ -428,7 +434,12 @@ class GridMultigrid:
             return x.reshape(b.shape)
         x = self._smooth(lvl, b, None)
         r = b - lvl.apply(x)
-        xc = self._vcycle(i + 1, self._restrict(lvl, self.levels[i + 1], r))
+        coarse = self.levels[i + 1]
+        bc = self._restrict(lvl, coarse, r)
+        xc = self._vcycle(i + 1, bc)
+        if self.cycle == "W" and i + 2 < len(self.levels):
+            # W-cycle: a second coarse correction on the remaining coarse residual
+            xc = xc + self._vcycle(i + 1, bc - coarse.apply(xc))
         x = x + self._prolong(lvl, xc)
         return self._smooth(lvl, b, x)
 
@@ -445,11 +456,28 @@ class GridMultigrid:
         z = self._vcycle(0, self._as_nodes(r).to(self.precision))
         return z.reshape(r.shape).to(r.dtype)
 
-    def solve(self, b: torch.Tensor, *, rtol: float = 1e-10, max_iter: int | None = None):
+    def solve(
+        self,
+        b: torch.Tensor,
+        *,
+        rtol: float = 1e-10,
+        max_iter: int | None = None,
+        x0: torch.Tensor | None = None,
+    ):
         """Solve A x = b for (n_dofs,) or (n_dofs, k) right-hand sides (fixed dofs: x = b
-        there, which is zero for masked loads). Raises ConvergenceError if CG stops early."""
+        there, which is zero for masked loads). Raises ConvergenceError if CG stops early.
+
+        ``x0`` (same shape as ``b``) starts CG, e.g. from the previous design iteration's
+        displacements; its fixed-dof entries are replaced by ``b``'s."""
         vec = b.dim() == 1
         B = b[:, None] if vec else b
+        X0 = None
+        if x0 is not None:
+            if x0.shape != b.shape:
+                raise TorchFEMError(f"x0 has shape {tuple(x0.shape)}, b has {tuple(b.shape)}")
+            X0 = (x0[:, None] if vec else x0).to(B)
+            fixed = (~self.free).reshape(-1, 1)
+            X0 = torch.where(fixed, B, X0)
         loose = (self.free & ~self.fine.active).reshape(-1)
         if loose.any() and (B[loose] != 0).any():
             raise UnderConstrainedError(
@@ -461,8 +489,10 @@ class GridMultigrid:
             self.precondition,
             rtol=rtol,
             max_iter=max_iter or 500,
+            x0=X0,
             name="multigrid",
             info=self.info,
+            flexible=True,
         )
         return x[:, 0] if vec else x
 
@@ -489,15 +519,17 @@ def _multigrid(pattern, values, *, rtol=1e-10, max_iter=None, multigrid=None, **
         full[free_dofs] = r
         return mg.precondition(full)[free_dofs]
 
-    def apply(b):
+    def apply(b, x0=None):
         return pcg(
             lambda x: A @ x,
             b,
             precond,
             rtol=rtol,
             max_iter=max_iter or 500,
+            x0=x0,
             name="multigrid",
             info=info,
+            flexible=True,
         )
 
-    return Solver(apply, "multigrid", info)
+    return Solver(apply, "multigrid", info, iterative=True)

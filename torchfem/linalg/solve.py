@@ -19,9 +19,9 @@ class _SparseSolve(torch.autograd.Function):
     """
 
     @staticmethod
-    def forward(ctx, values, b, pattern, backend, context):
+    def forward(ctx, values, b, pattern, backend, context, x0):
         solver = factorize(pattern, values, backend, **context)
-        x = solver.solve(b)
+        x = solver.solve(b, x0=x0)
         ctx.solver, ctx.pattern = solver, pattern
         ctx.save_for_backward(x, b)
         return x
@@ -40,11 +40,17 @@ class _SparseSolve(torch.autograd.Function):
                 grad_values = -(lam[pattern.row] * x[pattern.col]).sum(-1)
         if ctx.needs_input_grad[1]:
             grad_b = lam
-        return grad_values, grad_b, None, None, None
+        return grad_values, grad_b, None, None, None, None
 
 
 def solve(
-    pattern: SparsePattern, values: torch.Tensor, b: torch.Tensor, backend: str = "auto", **context
+    pattern: SparsePattern,
+    values: torch.Tensor,
+    b: torch.Tensor,
+    backend: str = "auto",
+    *,
+    x0: torch.Tensor | None = None,
+    **context,
 ) -> torch.Tensor:
     """Solve K x = b for a symmetric positive definite sparse K, differentiably.
 
@@ -54,6 +60,9 @@ def solve(
     values : (nnz,) CSR values; K must be symmetric at the evaluation point.
     b : (n,) or (n, k) right-hand sides (k load cases solved together).
     backend : ``"auto"`` or a name from :func:`torchfem.linalg.available_backends`.
+    x0 : optional start for iterative backends (``pcg``, ``amg``, ``multigrid``), same shape as
+        ``b``, e.g. the previous design iteration's solution; direct backends ignore it. The
+        adjoint solve starts from zero.
     context : optional structure for backends (``near_nullspace``, ``multigrid`` …).
 
     Returns
@@ -62,4 +71,8 @@ def solve(
     """
     if b.shape[0] != pattern.n:
         raise ValueError(f"right-hand side has {b.shape[0]} rows, matrix has {pattern.n}")
-    return _SparseSolve.apply(values, b.to(values.dtype), pattern, backend, context)
+    if x0 is not None:
+        x0 = x0.detach().to(values.dtype)
+        if x0.shape != b.shape:
+            raise ValueError(f"x0 has shape {tuple(x0.shape)}, b has {tuple(b.shape)}")
+    return _SparseSolve.apply(values, b.to(values.dtype), pattern, backend, context, x0)

@@ -73,6 +73,12 @@ def bench(case: str, device=None) -> dict:
         # machine's wall time with one thread
         "cpu_s": cpu,
         "compliance_ratio": res.compliance_ratio,
+        "c_opt": res.c_opt,
+        "c_opt_per_level": res.c_opt_per_level,
+        "compliance": res.compliance,
+        "appearance_energy": res.appearance_energy,
+        "appearance_energy_c_opt": res.appearance_energy_c_opt,
+        "fe_solves": t.get("fe_solves"),
         "paper_s": paper_s,
         "paper_iterations": paper_it,
         "threads": torch.get_num_threads(),
@@ -93,15 +99,15 @@ def main() -> None:
         print(json.dumps(rows, indent=1))
         return
     head = "| case | cells | iters | appearance phase s | FEM | matching | energy | optimizer |"
-    print(head + " C_opt s | final measure s | total s (CPU s) | C/C_opt | paper |")
-    print("|" + "---|" * 13)
+    print(head + " C_opt s | final measure s | total s (CPU s) | FE solves | C/C_opt | paper |")
+    print("|" + "---|" * 14)
     for r in rows:
         paper = f"{r['paper_s']} s / {r['paper_iterations']} it" if r["paper_s"] else "-"
         print(
             f"| {r['case']} | {r['cells']} | {r['iterations']} | {r['appearance_phase_s']:.1f} | "
             f"{r['fem_s']:.1f} | {r['matching_s']:.1f} | {r['appearance_s']:.1f} | "
             f"{r['optimizer_s']:.1f} | {r['c_opt_s']:.1f} | {r['measure_s']:.1f} | "
-            f"{r['total_s']:.1f} ({r['cpu_s']:.1f}) | "
+            f"{r['total_s']:.1f} ({r['cpu_s']:.1f}) | {r['fe_solves']} | "
             f"{r['compliance_ratio']:.4f} | {paper} |"
         )
 

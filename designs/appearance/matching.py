@@ -25,7 +25,7 @@ import torch.nn.functional as F
 
 from torchfem.errors import TorchFEMError
 
-from .energy import center_index, exemplar_patches, neighbourhood_patches
+from .energy import _windows, center_index, exemplar_patches, neighbourhood_patches
 
 __all__ = [
     "ExemplarIndex",
@@ -43,7 +43,8 @@ class ExemplarIndex:
 
     ``exemplar`` (a, b) is binary; ``patches`` (n_centers, N²) holds every full neighbourhood in
     ``dtype`` (float32 by default: the values are 0/1 and the sums are exact integers, so the
-    lower precision only halves the memory traffic of the gathers).
+    lower precision only halves the memory traffic of the gathers); ``gather_patches`` is the
+    same as uint8 for PatchMatch's row gathers.
     """
 
     exemplar: torch.Tensor
@@ -52,6 +53,10 @@ class ExemplarIndex:
 
     def __post_init__(self):
         self.patches = exemplar_patches(self.exemplar, self.delta, self.dtype)
+        # the matching's gathers read bytes when the exemplar is binary (identical sums, ~1.5x
+        # faster gathers than float32 rows)
+        binary = bool(((self.patches == 0) | (self.patches == 1)).all())
+        self.gather_patches = self.patches.to(torch.uint8) if binary else self.patches
         a, b = self.exemplar.shape
         self.centers_shape = (a - 2 * self.delta, b - 2 * self.delta)
 
@@ -111,11 +116,14 @@ def _occurrence_penalty(index, occurrence, n_cells, lambda_occ):
     return (lambda_occ / N2 * norm) * O.to(index.dtype)
 
 
-def _costs(W, P, rows, penalty, chunk):
+def _costs(W, P, rows, penalty, chunk, cells=None):
+    """Data term (plus occurrence penalty) of patch ``rows[i]`` for cell ``cells[i]`` (all
+    cells in order when ``cells`` is None), (len(rows),)."""
     out = torch.empty(len(rows), dtype=W.dtype, device=W.device)
     for s in range(0, len(rows), chunk):  # chunks bound the (chunk, N²) temporaries
         r = rows[s : s + chunk]
-        out[s : s + chunk] = (W[s : s + chunk] * P.index_select(0, r)).sum(1)
+        w = W[s : s + chunk] if cells is None else W.index_select(0, cells[s : s + chunk])
+        out[s : s + chunk] = (w * P.index_select(0, r)).sum(1)
     if penalty is not None:
         out += penalty[rows]
     return out
@@ -160,36 +168,58 @@ def patchmatch(
         raise TorchFEMError(f"matches must be ({a * b}, 2), got {tuple(matches.shape)}")
     xd = x.detach().clamp(0, 1).to(index.dtype)
     w = (1 - xd) ** r - xd**r
-    W, _ = neighbourhood_patches(w, index.delta)  # zero outside the grid: no contribution
-    W = W.contiguous()
-    P = index.patches
+    W = _windows(w, index.delta)  # zero outside the grid: no contribution
+    P = index.gather_patches
     pen = _occurrence_penalty(index, occurrence, a * b, lambda_occ)
-    m = matches.clone()
-    cost = _costs(W, P, index.rows(m), pen, chunk)
+    # matches as 0-based centre coordinates (mx, my) and patch rows mx·nbw + my
+    d, (nax, nbw) = index.delta, index.centers_shape
+    mx, my = matches[:, 0] - d, matches[:, 1] - d
+    rows = mx * nbw + my
+    cost = _costs(W, P, rows, pen, chunk)
     cells = torch.arange(a * b, device=x.device)
     cx, cy = cells // b, cells % b
+    # each propagation direction's neighbour table, the same on every pass
+    steps = []
+    for s in jumps:
+        for dx, dy in ((s, 0), (-s, 0), (0, s), (0, -s)):
+            nx, ny = cx + dx, cy + dy
+            has = (nx >= 0) & (nx < a) & (ny >= 0) & (ny < b)
+            steps.append((dx, dy, has, torch.where(has, nx * b + ny, cells)))
+
+    def attempt(cx_new, cy_new, allowed):
+        """Adopt the candidates that lower the cost; only cells whose candidate differs from
+        their match are evaluated (coherent regions propose their own match again)."""
+        nonlocal mx, my, rows, cost
+        cand = cx_new * nbw + cy_new
+        todo = cand != rows if allowed is None else allowed & (cand != rows)
+        sel = torch.nonzero(todo).reshape(-1)
+        if len(sel) == 0:
+            return
+        if len(sel) > 0.7 * len(rows):  # most differ: all cells, without gathering W's rows
+            c = _costs(W, P, cand, pen, chunk)
+            sel = torch.nonzero(todo & (c < cost)).reshape(-1)
+            c = c[sel]
+        else:
+            c = _costs(W, P, cand[sel], pen, chunk, cells=sel)
+            better = c < cost[sel]
+            sel, c = sel[better], c[better]
+        mx[sel], my[sel], rows[sel], cost[sel] = cx_new[sel], cy_new[sel], cand[sel], c
+
     size = max(index.exemplar.shape)
     for _ in range(passes):
-        for s in jumps:
-            for dx, dy in ((s, 0), (-s, 0), (0, s), (0, -s)):
-                nx, ny = cx + dx, cy + dy
-                has = (nx >= 0) & (nx < a) & (ny >= 0) & (ny < b)
-                nb = torch.where(has, nx * b + ny, cells)
-                shift = torch.tensor([dx, dy], device=x.device)
-                cand = index.clamp(m[nb] - shift)
-                c = _costs(W, P, index.rows(cand), pen, chunk)
-                better = has & (c < cost)
-                m = torch.where(better[:, None], cand, m)
-                cost = torch.where(better, c, cost)
+        for dx, dy, has, nb in steps:
+            # m(c + s) − s, clamped to the exemplar (only the shifted axis can leave it)
+            px = mx[nb] if dx == 0 else torch.clamp(mx[nb] - dx, 0, nax - 1)
+            py = my[nb] if dy == 0 else torch.clamp(my[nb] - dy, 0, nbw - 1)
+            attempt(px, py, has)
         radius = size
         while radius >= 1:
             u = torch.randint(-radius, radius + 1, (a * b, 2), generator=generator, device=x.device)
-            cand = index.clamp(m + u)
-            c = _costs(W, P, index.rows(cand), pen, chunk)
-            better = c < cost
-            m = torch.where(better[:, None], cand, m)
-            cost = torch.where(better, c, cost)
+            attempt(
+                torch.clamp(mx + u[:, 0], 0, nax - 1), torch.clamp(my + u[:, 1], 0, nbw - 1), None
+            )
             radius //= 2
+    m = torch.stack([mx + d, my + d], dim=1)
     return m, cost
 
 

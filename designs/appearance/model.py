@@ -196,6 +196,7 @@ class LevelModel:
         with torch.no_grad():
             u = self.fe.solve(E, forces=f).u.reshape(-1)
         self._cache = (E.clone(), f.clone(), u)
+        self.solves = getattr(self, "solves", 0) + 1
         return u
 
     @property

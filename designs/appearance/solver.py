@@ -15,10 +15,11 @@ from dataclasses import dataclass, field
 import torch
 
 from torchfem.errors import TorchFEMError
-from torchfem.optim import GCMMA, MMA
+from torchfem.optim import MMA
 
 from .energy import binary_appearance_energy, match_counts
 from .exemplars import downsample_exemplar, make_exemplar
+from .gcmma import LazyGCMMA
 from .matching import (
     ExemplarIndex,
     exact_matches,
@@ -58,6 +59,11 @@ class AppearanceSettings:
     match_passes, first_match_passes : PatchMatch rounds per iteration / on a level's first
         iteration (which also propagates with jumps 8, 4, 2, 1).
     move, max_inner : GCMMA move limit and inner-iteration cap.
+    raa_memory : GCMMA starts each step's curvatures at no less than this fraction of the
+        previous step's final ones (Svanberg 2002; 0: from the gradients alone, as ``gcmmasub``),
+        see :class:`~designs.appearance.gcmma.LazyGCMMA`. Off by default: 0.1 saved 20 % of
+        the inner iterations on a 96x48 bridge but, at 62k cells, no time and a 10 % higher
+        appearance energy (smaller steps).
     move_copt : MMA move limit of the C_opt runs.
     filter : ``"none"`` (default) or ``"sensitivity"``: Sigmund's filter on the compliance
         gradient in the appearance phase, as the paper does. Filtered gradients are not the
@@ -90,6 +96,7 @@ class AppearanceSettings:
     move: float = 0.3
     move_copt: float = 0.2
     max_inner: int = 10
+    raa_memory: float = 0.0
     filter: str = "none"
     feasibility_iterations: int = 20
     margin: float = 1e-3
@@ -129,7 +136,8 @@ class AppearanceResult:
     (eq. 2), ``compliance``, ``compliance_ratio`` (C / C_max of the level), ``volume``,
     ``grad_ratio`` (‖∇A‖ / ‖A‖). ``timings`` holds seconds: ``c_opt_s``, ``fem_s``,
     ``matching_s``, ``appearance_s``, ``optimizer_s``, ``measure_s`` (the final energies of the
-    result and of the C_opt shape), ``total_s``.
+    result and of the C_opt shape), ``total_s``, and ``fe_solves``, the number of FE solves
+    (C_opt included unless ``reference`` was given).
     """
 
     problem: AppearanceProblem
@@ -290,17 +298,18 @@ def _prepare_exemplar(exemplar, problem, settings, device):
     return ex, out
 
 
-def _measure_appearance(x, index, matches, settings, generator, passes):
+def _measure_appearance(x, index, matches, settings, generator, passes, jumps=(8, 4, 2, 1)):
     """Eq. (2) of a field against its nearest neighbourhoods (occurrence term off: a pure
     similarity measure): exact nearest neighbours when the brute force is small (at most 2·10⁹
-    multiply-adds), else ``passes`` PatchMatch rounds from ``matches``."""
+    multiply-adds), else ``passes`` PatchMatch rounds with propagation steps ``jumps`` from
+    ``matches``."""
     n_centers = index.centers_shape[0] * index.centers_shape[1]
     if x.numel() * n_centers * index.N**2 <= 2e9:
         m, _ = exact_matches(x, index, r=settings.r)
     else:
         m, _ = patchmatch(
             x, index, matches, None, r=settings.r, lambda_occ=0.0, passes=passes,
-            jumps=(8, 4, 2, 1), generator=generator,
+            jumps=jumps, generator=generator,
         )  # fmt: skip
     n1, nt = match_counts(index.patches, index.rows(m), x.shape, settings.delta)
     return float(binary_appearance_energy(x, n1, nt, r=settings.r, eps=0.0)), m
@@ -339,6 +348,14 @@ class _LevelRun:
         A = binary_appearance_energy(xs, self.n1, self.nt, r=self.s.r, eps=self.s.eps)
         return A * (OBJECTIVE_SCALE / (self.total * self.model.copies))
 
+    def objective(self, xd):
+        """The objective alone, without gradients (LazyGCMMA's first check of a candidate)."""
+        t0 = time.perf_counter()
+        with torch.no_grad():
+            A = self.energy(xd)
+        self.clock.add("appearance_s", t0)
+        return A
+
     def closure(self, xd):
         model, clock, s = self.model, self.clock, self.s
         t0 = time.perf_counter()
@@ -375,6 +392,7 @@ class _LevelRun:
             self.progress({"level": self.level, "iteration": it, "appearance": A_val,
                            "compliance_ratio": C / self.c_max, "volume": hist["volume"][-1],
                            "inner": opt.last.get("inner"),
+                           "evaluations": opt.last.get("evaluations"),
                            "step_s": time.perf_counter() - t0})  # fmt: skip
         return ratio
 
@@ -383,7 +401,16 @@ class _LevelRun:
         is violated). Returns the full field, the matches and the iteration count."""
         model, s, clock = self.model, self.s, self.clock
         xd = model.design(x0).clamp(0, 1).requires_grad_(True)
-        opt = GCMMA([xd], lower=0.0, upper=1.0, move=s.move, max_inner=s.max_inner)
+        opt = LazyGCMMA(
+            [xd], lower=0.0, upper=1.0, move=s.move, max_inner=s.max_inner,
+            raa_memory=s.raa_memory,
+        )  # fmt: skip
+        # the objective is checked alone first (no FE solve) unless it contains the compliance
+        # or the loads depend on the design: under self-weight the objective-first order led
+        # GCMMA into steps that 10 constraint updates did not make conservative (32x16 arch,
+        # cells exemplar: C/C_opt 1.28 against 1.17 with GCMMA's order)
+        plain = s.weighted_sum is not None or model.problem.self_weight > 0
+        cheap = None if plain else (lambda: self.objective(xd))
         occurrence = None
         it = 0
         while True:
@@ -391,7 +418,7 @@ class _LevelRun:
             matches, occurrence = self.match(xd, matches, occurrence, it == 0, jumps)
             inside = clock.t["fem_s"] + clock.t["appearance_s"]
             t1 = time.perf_counter()
-            opt.step(lambda: self.closure(xd))
+            opt.step(lambda: self.closure(xd), objective=cheap)
             # optimizer time: the step minus the closure's own work (FEM, energy)
             spent = clock.t["fem_s"] + clock.t["appearance_s"] - inside
             clock.t["optimizer_s"] += max(0.0, time.perf_counter() - t1 - spent)
@@ -496,8 +523,9 @@ def run(
         )  # fmt: skip
     measure_s = time.perf_counter() - t_measure
     timings = dict(
-        clock.t, c_opt_s=c_opt_time, measure_s=measure_s, total_s=time.perf_counter() - t_start
-    )
+        clock.t, c_opt_s=c_opt_time, measure_s=measure_s, total_s=time.perf_counter() - t_start,
+        fe_solves=sum(getattr(m, "solves", 0) for m in models),
+    )  # fmt: skip
     anchors = _anchor_cells(fine)
     return AppearanceResult(
         problem=problem,

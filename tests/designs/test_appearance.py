@@ -206,6 +206,102 @@ def test_occurrence_term_and_its_normalization():
     assert pen(m2) < pen(m1)
 
 
+def test_patchmatch_bookkeeping_with_occurrence_term():
+    """The reported cost of every cell is the similarity of the match it ends with, recomputed
+    by brute force (catches stale costs in the partial updates of the propagation)."""
+    from designs.appearance import neighbourhood_patches
+    from designs.appearance.matching import _occurrence_penalty
+
+    ex = make_exemplar("cells", size=(36, 30), seed=3, feature=8)
+    index = ExemplarIndex(ex, 3)
+    g = torch.Generator().manual_seed(1)
+    x = torch.rand(14, 11, dtype=torch.float64)
+    m0 = random_matches(x.numel(), index, g)
+    O = occurrence_map(index, m0)
+    m, cost = patchmatch(x, index, m0, O, lambda_occ=20.0, passes=2, jumps=(4, 2, 1), generator=g)
+    v, valid = neighbourhood_patches(x, 3)
+    P = index.patches.to(x.dtype)[index.rows(m)]
+    data = (((v - P).abs() ** 1.2) * valid).sum(1) - ((v.abs() ** 1.2) * valid).sum(1)
+    pen = _occurrence_penalty(index, O, x.numel(), 20.0).to(x.dtype)[index.rows(m)]
+    torch.testing.assert_close(cost.double(), data + pen, atol=1e-4, rtol=0)
+    # and no cell got worse than its start
+    _, cost0 = patchmatch(x, index, m0, O, lambda_occ=20.0, passes=0, generator=g)
+    assert bool((cost <= cost0 + 1e-6).all())
+
+
+def test_strided_windows_equal_unfold():
+    from designs.appearance import neighbourhood_patches
+
+    x = torch.rand(9, 6, dtype=torch.float64)
+    for delta in (1, 3, 5):
+        N = 2 * delta + 1
+        v, valid = neighbourhood_patches(x, delta)
+        torch.testing.assert_close(
+            v, torch.nn.functional.unfold(x[None, None], N, padding=delta)[0].T
+        )
+        ones = torch.ones((1, 1, 9, 6), dtype=torch.float64)
+        ref = torch.nn.functional.unfold(ones, N, padding=delta)[0].T > 0.5
+        assert torch.equal(valid, ref)
+
+
+def _projection_problem(n=20, seed=0):
+    """min Σ (x − t)² s.t. Σ x <= V, 0 <= x <= 1: x = clip(t − μ, 0, 1) with Σ x = V."""
+    gen = torch.Generator().manual_seed(seed)
+    t = torch.rand(n, generator=gen, dtype=torch.float64) * 1.4 - 0.2
+    V = 0.3 * n
+    lo, hi = 0.0, 2.0
+    for _ in range(200):  # bisection on μ
+        mu = 0.5 * (lo + hi)
+        lo, hi = (mu, hi) if float(torch.clamp(t - mu, 0, 1).sum()) > V else (lo, mu)
+    return t, V, torch.clamp(t - 0.5 * (lo + hi), 0, 1)
+
+
+def _run_gcmma(kind, t, V, steps=25):
+    """``steps`` steps of GCMMA (``kind="gcmma"``), LazyGCMMA without the objective closure
+    (``"plain"``) or with it and raa memory (``"lazy"``); returns x and the closure calls."""
+    from designs.appearance.gcmma import LazyGCMMA
+    from torchfem.optim import GCMMA
+
+    x = torch.full_like(t, 0.5).requires_grad_(True)
+    calls = {"closure": 0}
+
+    def objective():
+        return ((x - t) ** 2).sum() * 50  # scaled: the approximation needs a larger raa0
+
+    def closure():
+        calls["closure"] += 1
+        return objective(), x.sum() / V - 1
+
+    if kind == "gcmma":
+        opt = GCMMA([x], lower=0.0, upper=1.0, move=0.5)
+    else:
+        opt = LazyGCMMA([x], lower=0.0, upper=1.0, move=0.5, raa_memory=0.1 * (kind == "lazy"))
+    for _ in range(steps):
+        opt.step(closure, **({"objective": objective} if kind == "lazy" else {}))
+        # the accepted point of every step is conservative for the objective and constraint
+        assert opt.last["conservative"]
+    return x.detach(), calls["closure"]
+
+
+def test_lazy_gcmma_reaches_the_closed_form_optimum():
+    t, V, x_star = _projection_problem()
+    runs = {kind: _run_gcmma(kind, t, V) for kind in ("gcmma", "plain", "lazy")}
+    for x, _ in runs.values():
+        torch.testing.assert_close(x, x_star, atol=1e-5, rtol=0)
+    # without the objective closure and memory: exactly GCMMA's iterates and evaluations
+    assert torch.equal(runs["gcmma"][0], runs["plain"][0])
+    assert runs["gcmma"][1] == runs["plain"][1]
+    # with it, fewer constraint evaluations (measured: 50 against 59)
+    assert runs["lazy"][1] < runs["gcmma"][1]
+
+
+def test_lazy_gcmma_validates_raa_memory():
+    from designs.appearance.gcmma import LazyGCMMA
+
+    with pytest.raises(TorchFEMError, match="raa_memory"):
+        LazyGCMMA([torch.zeros(3, requires_grad=True)], raa_memory=2.0)
+
+
 def test_upsample_matches_keeps_coherence():
     ex = make_exemplar("cells", size=(40, 40), seed=1, feature=8)
     index = ExemplarIndex(ex, 2)

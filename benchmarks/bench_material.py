@@ -5,7 +5,11 @@ iterations, fidelity evaluations, numeric factorizations, CG iterations / CG-sol
 the factorization reuse, time and time per factorization.
 
     .venv/bin/python benchmarks/bench_material.py [--cases bar0 bar1 bar2 figure] [--json]
-        [--reuse auto|on|off]
+        [--reuse auto|on|off] [--observability]
+
+``--observability`` instead measures how well the bar's data see each element (docs/material.md,
+"Why ε_E is large"): the ε_u of the ground truth with one element's (or one cross-section's)
+modulus multiplied by 1.7, i.e. a 70 % error in E there.
 
 The paper's times are its C++ implementation on a Xeon W-2133 (Table 1).
 """
@@ -14,10 +18,12 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import sys
 import warnings
 from pathlib import Path
 
+import numpy as np
 import torch
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
@@ -31,14 +37,51 @@ PAPER = {  # eps_u, time_s
     "figure": (0.0197, 12952.8),
     "figure2": (0.0112, 26025.3),  # the paper's Fig. 4(b) has one extra set; ours has two
 }
-# weights used in docs/material.md (the scaled fidelity and E/E_ref)
-WEIGHTS = {"mu": 1e-7, "r_p": 1e-5}
 
 
 def case(name: str, height: int):
+    """The problem of a case with the default weights (μ, r_p per observed component and per
+    adjacent pair, ``Problem.weights = "mean"``)."""
     if name.startswith("bar"):
-        return bar_problem(int(name[3:]), **WEIGHTS)
-    return figure_problem(height, extra_sets=2 if name == "figure2" else 0, **WEIGHTS)
+        return bar_problem(int(name[3:]))
+    return figure_problem(height, extra_sets=2 if name == "figure2" else 0)
+
+
+def observability(extra: int, factor: float = 1.7) -> dict:
+    """ε_u of the bar's ground truth with one element's (or one cross-section's) E times
+    ``factor``: how far that element's E can be off while the data still match to this ε_u."""
+    import numpy as np
+
+    from designs.material.fidelity import Fidelity
+    from designs.material.metrics import displacement_errors
+
+    problem = bar_problem(extra)
+    fid = Fidelity(problem)
+    x_true = (problem.E_true / problem.e_ref).numpy()
+    section = np.arange(problem.mesh.n_cells) // 16  # 4 x 4 cells per cross-section, x first
+
+    def eps_u(x):
+        u = fid.displacements(torch.as_tensor(x))
+        return max(displacement_errors(fid.observed(u), fid.targets))
+
+    def scaled(mask):
+        x = x_true.copy()
+        x[mask] *= factor
+        return eps_u(x)
+
+    cells = np.array([scaled(np.arange(len(x_true)) == e) for e in range(len(x_true))])
+    sections = np.array([scaled(section == s) for s in range(32)])
+    paper = PAPER[f"bar{extra}"][0]
+    return {
+        "case": f"bar{extra}",
+        "factor": factor,
+        "eps_u_paper": paper,
+        "cells_below_paper_eps_u": int((cells < paper).sum()),
+        "cells_below_0.05%": int((cells < 5e-4).sum()),
+        "n_cells": len(cells),
+        "eps_u_cell_max_per_section": [float(v) for v in cells.reshape(32, 16).max(axis=1)],
+        "eps_u_section": [float(v) for v in sections],
+    }
 
 
 def main(argv=None) -> int:
@@ -54,16 +97,38 @@ def main(argv=None) -> int:
         default="auto",
         help="factorization reuse by preconditioned CG (auto: from direct.REUSE_ABOVE dofs)",
     )
+    ap.add_argument(
+        "--observability",
+        action="store_true",
+        help="per-element sensitivity of the bar's data instead of the runs",
+    )
+    ap.add_argument("--out", help="also save each case's E (Pa) as OUT/<case>_E.npy")
     args = ap.parse_args(argv)
     if args.reuse != "auto":
         direct.REUSE_ABOVE = 0 if args.reuse == "on" else sys.maxsize
     torch.set_default_dtype(torch.float64)
     warnings.simplefilter("ignore")
+    if args.observability:
+        rows = [observability(extra) for extra in (0, 1, 2)]
+        if args.json:
+            print(json.dumps(rows))
+        for row in rows if not args.json else ():
+            sec = row["eps_u_cell_max_per_section"]
+            print(
+                f"{row['case']}: one element's E x{row['factor']} keeps eps_u below the paper's "
+                f"{row['eps_u_paper']:.2%} for {row['cells_below_paper_eps_u']}/{row['n_cells']} "
+                f"elements, below 0.05 % for {row['cells_below_0.05%']}; largest eps_u per "
+                f"cross-section (clamp -> free end): " + " ".join(f"{v:.2%}" for v in sec[::4])
+            )
+        return 0
     rows = []
     for name in args.cases:
         problem = case(name, args.height)
         r = run(problem, Settings())
         paper_eps, paper_t = PAPER[name]
+        if args.out:
+            Path(args.out).mkdir(parents=True, exist_ok=True)
+            np.save(Path(args.out) / f"{name}_E.npy", r.E.cpu().numpy())
         rows.append(
             {
                 "case": name,
@@ -82,6 +147,9 @@ def main(argv=None) -> int:
                 "time_s": r.time_s,
                 "time_per_factorization_s": r.time_s / max(r.factorizations, 1),
                 "time_s_paper": paper_t,
+                "mu_sum": r.summary()["mu_sum"],
+                "r_p_sum": r.summary()["r_p_sum"],
+                "load_average": os.getloadavg()[0],
             }
         )
         if not args.json:
@@ -93,7 +161,9 @@ def main(argv=None) -> int:
                 f"it={row['iterations']:3d} evals={row['evaluations']:5d} "
                 f"fact={row['factorizations']:5d} cg={row['cg_iterations']:5d}/"
                 f"{row['cg_solves']:d} time={row['time_s']:7.1f}s (paper {paper_t:g}s) "
-                f"{row['time_per_factorization_s'] * 1e3:.0f} ms/fact",
+                f"{row['time_per_factorization_s'] * 1e3:.0f} ms/fact "
+                f"(mu, r_p summed: {row['mu_sum']:.2g}, {row['r_p_sum']:.2g}; "
+                f"load {row['load_average']:.1f})",
                 flush=True,
             )
     if args.json:

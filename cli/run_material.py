@@ -29,8 +29,13 @@ def register(sub):
     p.add_argument("--regularization", choices=("l0", "l2"), help="override the problem's")
     p.add_argument("--mu", type=float, help="override the regularization weight mu")
     p.add_argument("--r-p", type=float, dest="r_p", help="override the ADMM penalty r_p")
+    p.add_argument(
+        "--weights",
+        choices=("mean", "sum"),
+        help="mu and r_p per observed component and adjacent pair (mean) or the paper's sums",
+    )
     p.add_argument("--max-iterations", type=int, default=300, help="ADMM iterations (L0)")
-    p.add_argument("--inner-iterations", type=int, default=10, help="L-BFGS-B steps per E-step")
+    p.add_argument("--inner-iterations", type=int, default=30, help="L-BFGS-B steps per E-step")
     p.add_argument("--palette", type=float, nargs="+", help="printable moduli (Pa) to snap to")
     p.add_argument("--stl", action="store_true", help="also write one STL per material region")
     p.add_argument("--out", required=True, help="result directory")
@@ -43,7 +48,9 @@ def run(args) -> int:
     from designs.material import run as solve
 
     overrides = {
-        k: getattr(args, k) for k in ("regularization", "mu", "r_p") if getattr(args, k) is not None
+        k: getattr(args, k)
+        for k in ("regularization", "mu", "r_p", "weights")
+        if getattr(args, k) is not None
     }
     if args.config:
         problem = load_problem(args.config, **overrides)

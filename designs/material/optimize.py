@@ -45,6 +45,11 @@ class Settings:
         the pairs with P_ij = 0) and refit one modulus per region to the data alone with this many
         L-BFGS-B iterations (0: off). It removes the bias of the penalty terms (like refitting a
         sparse support) and makes E exactly piecewise constant.
+    min_region : L0 only, beyond the paper: before the refit, regions with fewer cells than this
+        fraction of all cells are merged, smallest first, into the face-adjacent region of the
+        closest mean modulus (0: off). Ill-posed data leave many specks of a few cells next to
+        the observed vertices; a printer cannot make them, and merging them costs little fit
+        (docs/material.md).
     region_tol : equality tolerance of the quantization report, relative to E_ref.
     palette : optional printable moduli (Pa) to snap to after the run.
     backend : linear solver backend (``"default"``: the direct PARDISO path on the CPU, see
@@ -52,7 +57,7 @@ class Settings:
     """
 
     max_iterations: int = 300
-    inner_iterations: int = 10
+    inner_iterations: int = 30
     l2_iterations: int = 1000
     eps_abs: float = 1e-2
     eps_rel: float = 1e-3
@@ -61,6 +66,7 @@ class Settings:
     min_iterations: int = 2
     gtol: float = 1e-12
     refit_iterations: int = 30
+    min_region: float = 0.01
     region_tol: float = 1e-2
     palette: tuple[float, ...] | None = None
     backend: str = "default"
@@ -113,7 +119,8 @@ class Result:
         return self.quantization.n_regions
 
     def summary(self) -> dict:
-        """Scalars for reports and ``--json``."""
+        """Scalars for reports and ``--json`` (``mu_sum``, ``r_p_sum``: the weights of the
+        summed objective, eq. 8, after :meth:`Problem.weight_scale`)."""
         q = self.quantization
         out = {
             "problem": self.problem.name,
@@ -131,6 +138,8 @@ class Result:
             "cg_solves": self.cg_solves,
             "converged": self.converged,
             "time_s": self.time_s,
+            "mu_sum": self.history.get("mu_sum", [None])[0],
+            "r_p_sum": self.history.get("r_p_sum", [None])[0],
         }
         if q.eps_u_snapped is not None:
             out["eps_u_snapped"] = max(q.eps_u_snapped)
@@ -178,10 +187,14 @@ def run(problem: Problem, settings: Settings | None = None, *, callback=None) ->
     x0 = problem.E_init / problem.e_ref if problem.E_init is not None else fid.best_uniform()
     x = np.full(problem.mesh.n_cells, float(np.clip(x0, lo, hi)))
     bounds = Bounds(np.full_like(x, lo), np.full_like(x, hi))
+    # the weights of the summed objective (eq. 8) from the problem's (by default mean) weights
+    scale = problem.weight_scale(len(D.i))
+    mu, r_p = problem.mu * scale, problem.r_p * scale
     if problem.regularization == "l2":
-        x, iterations, converged, history = _run_l2(fid, D, x, bounds, problem, settings)
+        x, iterations, converged, history = _run_l2(fid, D, x, bounds, mu, settings)
     else:
-        x, iterations, converged, history = _run_l0(fid, D, x, bounds, problem, settings, callback)
+        x, iterations, converged, history = _run_l0(fid, D, x, bounds, mu, r_p, settings, callback)
+    history["mu_sum"], history["r_p_sum"] = [mu], [r_p]
     dtype, device = problem.mesh.dtype, problem.mesh.device
     xt = torch.as_tensor(x, dtype=dtype, device=device)
     with torch.no_grad():
@@ -210,10 +223,10 @@ def run(problem: Problem, settings: Settings | None = None, *, callback=None) ->
     )
 
 
-def _run_l2(fid, D, x, bounds, problem, settings):
-    """min ½‖(Su − ū)/u_ref‖² + μ Σ (x_i − x_j)² on the box, one L-BFGS-B run."""
+def _run_l2(fid, D, x, bounds, mu, settings):
+    """min ½‖(Su − ū)/u_ref‖² + μ Σ (x_i − x_j)² on the box, one L-BFGS-B run (μ: the weight
+    of the summed form)."""
     history = {"objective": [], "fidelity": []}
-    mu = problem.mu
 
     def fun(z):
         f, g = fid.value_and_grad(z)
@@ -234,9 +247,9 @@ def _run_l2(fid, D, x, bounds, problem, settings):
     return res.x, int(res.nit), bool(res.success), history
 
 
-def _run_l0(fid, D, x, bounds, problem, settings, callback):
-    """ADMM in the paper's order: P-step (hard threshold), E-step (L-BFGS-B), λ-step."""
-    mu, r_p = problem.mu, problem.r_p
+def _run_l0(fid, D, x, bounds, mu, r_p, settings, callback):
+    """ADMM in the paper's order: P-step (hard threshold), E-step (L-BFGS-B), λ-step (μ, r_p:
+    the weights of the summed form)."""
     n_pairs = len(D.i)
     lam = np.zeros(n_pairs)
     P = D(x)
@@ -321,8 +334,9 @@ def _run_l0(fid, D, x, bounds, problem, settings, callback):
                 break
     history["fidelity_admm"] = [history["fidelity"][-1]] if history["fidelity"] else []
     if settings.refit_iterations > 0:
-        x, f_refit = _refit_regions(fid, D, P, x, bounds, settings)
+        x, f_refit, n_merged = _refit_regions(fid, D, P, x, bounds, settings)
         history["fidelity_refit"] = [f_refit]
+        history["regions_merged"] = [n_merged]
     return x, it, converged, history
 
 
@@ -331,8 +345,51 @@ def _projected_norm(x: np.ndarray, g: np.ndarray, bounds: Bounds) -> float:
     return float(np.abs(x - np.clip(x - g, bounds.lb, bounds.ub)).max())
 
 
+def merge_small_regions(
+    labels: np.ndarray, pairs: np.ndarray, x: np.ndarray, min_cells: int
+) -> tuple[np.ndarray, int]:
+    """Merge regions of fewer than ``min_cells`` cells, smallest first, into the face-adjacent
+    region whose mean of ``x`` is closest.
+
+    Parameters
+    ----------
+    labels : (n_cells,) region index per cell, 0 … n_regions − 1.
+    pairs : (n_pairs, 2) face-adjacent cells.
+    x : (n_cells,) the values whose region means decide the partner.
+    min_cells : smallest region kept as it is.
+
+    Returns
+    -------
+    labels (n_cells,) renumbered 0 … n − 1, and the number of regions merged away. A region
+    without neighbours (a separate component of the mesh) is kept.
+    """
+    labels = np.unique(labels, return_inverse=True)[1]
+    lone = set()
+    merged = 0
+    while True:
+        count = np.bincount(labels)
+        small = [r for r in np.argsort(count, kind="stable") if count[r] < min_cells]
+        small = [r for r in small if r not in lone]
+        if not small:
+            break
+        r = small[0]
+        a, b = labels[pairs[:, 0]], labels[pairs[:, 1]]
+        neighbours = np.unique(np.concatenate([b[(a == r) & (b != r)], a[(b == r) & (a != r)]]))
+        if len(neighbours) == 0:
+            lone.add(r)
+            continue
+        mean = np.bincount(labels, x) / count
+        partner = neighbours[np.argmin(np.abs(mean[neighbours] - mean[r]))]
+        labels = np.where(labels == r, partner, labels)
+        labels = np.unique(labels, return_inverse=True)[1]
+        lone = set()  # renumbered; lone regions are re-detected (rare: several components)
+        merged += 1
+    return labels, merged
+
+
 def _refit_regions(fid, D, P, x, bounds, settings):
-    """Fit one value per region (components of the pairs with P = 0) to the data alone."""
+    """Fit one value per region (components of the pairs with P = 0, small ones merged) to the
+    data alone. Returns x, the refitted fidelity and the number of regions merged away."""
     import scipy.sparse as sp
     from scipy.sparse.csgraph import connected_components
 
@@ -340,6 +397,11 @@ def _refit_regions(fid, D, P, x, bounds, settings):
     tied = P == 0
     graph = sp.coo_matrix((np.ones(int(tied.sum())), (D.i[tied], D.j[tied])), shape=(n, n))
     n_regions, labels = connected_components(graph, directed=False)
+    merged = 0
+    min_cells = int(np.ceil(settings.min_region * n))
+    if min_cells > 1:
+        labels, merged = merge_small_regions(labels, np.stack([D.i, D.j], axis=1), x, min_cells)
+        n_regions = int(labels.max()) + 1
     count = np.bincount(labels, minlength=n_regions)
     z0 = np.bincount(labels, x, n_regions) / count
 
@@ -355,7 +417,7 @@ def _refit_regions(fid, D, P, x, bounds, settings):
         bounds=Bounds(np.full(n_regions, bounds.lb[0]), np.full(n_regions, bounds.ub[0])),
         options={"maxiter": settings.refit_iterations, "gtol": settings.gtol, "ftol": 1e-15},
     )
-    return res.x[labels], float(res.fun)
+    return res.x[labels], float(res.fun), merged
 
 
 def settings_dict(settings: Settings) -> dict:

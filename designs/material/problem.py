@@ -15,6 +15,7 @@ from torchfem import Grid, Mesh
 from torchfem.errors import TorchFEMError
 
 REGULARIZATIONS = ("l0", "l2")
+WEIGHTINGS = ("mean", "sum")
 
 
 @dataclass(frozen=True)
@@ -54,6 +55,11 @@ class Problem:
     mu : regularization weight μ (on the scaled variable E/E_ref, see below).
     r_p : ADMM penalty r_p (L0 only). The ratio μ/r_p sets the hard threshold
         (E_i − E_j)² > 2μ/r_p and with it the sparsity (paper Figs. 5–6).
+    weights : how μ and r_p are read. ``"mean"`` (default): per observed displacement component
+        and per adjacent pair, i.e. they weigh the *mean* of the pair terms against the *mean*
+        squared (u_ref-scaled) misfit, so that the same values hold on coarse and fine meshes
+        of one shape; the optimizer multiplies both by n_obs / n_pairs (:meth:`weight_scale`).
+        ``"sum"``: the paper's sums as they stand (eq. 8 with the u_ref-scaled fidelity).
     E_ref : scale of the optimization variable x = E/E_ref in Pa; default E_max/10, so the bounds
         read as in the paper (0 ≤ x ≤ 10).
     E_init : uniform initial modulus in Pa; default: the best uniform fit of the targets.
@@ -71,8 +77,9 @@ class Problem:
     E_min: float = 1e5
     E_max: float = 1e8
     regularization: str = "l0"
-    mu: float = 1e-7
-    r_p: float = 1e-5
+    mu: float = 2e-6
+    r_p: float = 2e-4
+    weights: str = "mean"
     E_ref: float | None = None
     E_init: float | None = None
     E_true: torch.Tensor | None = None
@@ -91,6 +98,24 @@ class Problem:
     @property
     def n_cases(self) -> int:
         return len(self.load_cases)
+
+    @property
+    def n_observed(self) -> int:
+        """Observed displacement components over all load cases, 3 Σ_k c_k."""
+        return 3 * sum(len(lc.target_vertices) for lc in self.load_cases)
+
+    def weight_scale(self, n_pairs: int) -> float:
+        """The factor from ``mu``, ``r_p`` to the weights of the summed objective (eq. 8):
+        n_obs / n_pairs for ``weights="mean"``, 1 for ``"sum"``.
+
+        Minimising mean misfit + (μ/n_pairs) Σ ‖P‖₀ is minimising the summed misfit +
+        μ (n_obs/n_pairs) Σ ‖P‖₀. Refining a mesh multiplies the adjacent pairs (∝ h⁻³) faster
+        than the observed surface vertices (∝ h⁻²), so fixed summed weights grow relative to the
+        data term: relative to its data, the summed weights of the 812-hex figure are 3.5×
+        stronger on the 11,848-hex one (docs/material.md)."""
+        if self.weights == "sum" or n_pairs == 0:
+            return 1.0
+        return self.n_observed / n_pairs
 
     def with_synthetic_targets(self, E_true=None, backend: str = "auto") -> Problem:
         """A copy whose targets are the displacements of a forward solve with ``E_true`` (Pa,
@@ -124,7 +149,12 @@ class Problem:
                 "E_ref": self.e_ref,
                 "E_init": self.E_init,
             },
-            "regularization": {"type": self.regularization, "mu": self.mu, "r_p": self.r_p},
+            "regularization": {
+                "type": self.regularization,
+                "mu": self.mu,
+                "r_p": self.r_p,
+                "weights": self.weights,
+            },
             "fixed": lst(self.fixed),
             "load_cases": [
                 {
@@ -167,6 +197,8 @@ def validate(p: Problem) -> None:
         raise TorchFEMError(
             f"regularization must be one of {REGULARIZATIONS}, got {p.regularization!r}"
         )
+    if p.weights not in WEIGHTINGS:
+        raise TorchFEMError(f"weights must be one of {WEIGHTINGS}, got {p.weights!r}")
     if not (p.mu >= 0 and np.isfinite(p.mu)):
         raise TorchFEMError(f"mu must be a finite weight >= 0, got {p.mu}")
     if p.regularization == "l0" and not (p.r_p > 0 and np.isfinite(p.r_p)):
@@ -314,8 +346,9 @@ def problem_from_dict(cfg: dict, *, base=Path("."), read_mesh=None, **overrides)
         E_ref=mat.get("E_ref"),
         E_init=mat.get("E_init"),
         regularization=str(reg.get("type", "l0")).lower(),
-        mu=float(reg.get("mu", 1e-7)),
-        r_p=float(reg.get("r_p", 1e-5)),
+        mu=float(reg.get("mu", Problem.mu)),
+        r_p=float(reg.get("r_p", Problem.r_p)),
+        weights=str(reg.get("weights", Problem.weights)).lower(),
         E_true=E_true,
         grid=grid,
         grid_cells=None if grid is None else torch.arange(mesh.n_cells),

@@ -27,7 +27,12 @@ def bar_ground_truth(grid: Grid) -> torch.Tensor:
 
 
 def bar_problem(
-    extra_sets: int = 0, *, regularization: str = "l0", mu: float = 1e-7, r_p: float = 1e-5
+    extra_sets: int = 0,
+    *,
+    regularization: str = "l0",
+    mu: float = Problem.mu,
+    r_p: float = Problem.r_p,
+    weights: str = Problem.weights,
 ) -> Problem:
     """The bar of the paper's §4: 5 cm × 5 cm × 50 cm, 4 × 4 × 32 hexes (825 vertices, 512 cells),
     clamped at x = 0, a 10 N downward force spread over the 25 vertices of the free end.
@@ -66,6 +71,7 @@ def bar_problem(
         regularization=regularization,
         mu=mu,
         r_p=r_p,
+        weights=weights,
         grid=grid,
         grid_cells=torch.arange(grid.n_cells),
         name=f"bar (+{extra_sets} extra sets)",
@@ -98,9 +104,10 @@ def figure_problem(
     height: int = 80,
     *,
     regularization: str = "l0",
-    mu: float = 1e-7,
-    r_p: float = 1e-5,
+    mu: float = Problem.mu,
+    r_p: float = Problem.r_p,
     extra_sets: int = 0,
+    weights: str = Problem.weights,
 ) -> Problem:
     """A sculpture-like figure of ``height`` cells (1 cm each; 80 → about 12k hexes) with three
     materials by height: 3e7 Pa (head and shoulders), 1e7 Pa (trunk), 5e7 Pa (legs). Clamped at
@@ -146,6 +153,7 @@ def figure_problem(
         regularization=regularization,
         mu=mu,
         r_p=r_p,
+        weights=weights,
         grid=grid,
         grid_cells=keep,
         name=f"figure {height} ({mesh.n_cells} hexes, +{extra_sets} extra sets)",

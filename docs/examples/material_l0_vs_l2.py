@@ -28,15 +28,21 @@ warnings.simplefilter("ignore", UserWarning)
 torch.set_default_dtype(torch.float64)
 SMALL = os.environ.get("TORCHFEM_EXAMPLE_SMALL") == "1"
 HEIGHT = 20 if SMALL else 32  # cells; 80 gives the ~12k-hex case of benchmarks/bench_material.py
-ADMM = Settings(max_iterations=4 if SMALL else 300, refit_iterations=10 if SMALL else 30)
+ADMM = Settings(
+    max_iterations=4 if SMALL else 300,
+    inner_iterations=10 if SMALL else 30,
+    refit_iterations=10 if SMALL else 30,
+)
 EXTRA = 2  # observed vertex sets besides the loaded forehead
 L2 = Settings(l2_iterations=40 if SMALL else 1000)
 OUT = Path(os.environ.get("TORCHFEM_EXAMPLE_OUT", Path(__file__).resolve().parents[1] / "images"))
 OUT.mkdir(parents=True, exist_ok=True)
 
 # --- the two regularizations on the same data ---------------------------------------------------
-l0 = run(figure_problem(HEIGHT, regularization="l0", mu=1e-7, r_p=1e-5, extra_sets=EXTRA), ADMM)
-l2 = run(figure_problem(HEIGHT, regularization="l2", mu=1e-6, extra_sets=EXTRA), L2)
+# default weights: mu, r_p per observed displacement component and per adjacent pair
+# (Problem.weights = "mean"), so they carry over to the 12k-hex figure unchanged
+l0 = run(figure_problem(HEIGHT, regularization="l0", extra_sets=EXTRA), ADMM)
+l2 = run(figure_problem(HEIGHT, regularization="l2", mu=2e-5, extra_sets=EXTRA), L2)
 for name, r in (("L0", l0), ("L2", l2)):
     print(
         f"{name}: eps_u = {r.eps_u_max:.3%}, eps_E = {r.eps_E:.1%}, regions = {r.n_regions}, "
@@ -67,7 +73,7 @@ fig.colorbar(im, ax=axes, shrink=0.8, label="E (1e7 Pa), middle slice")
 fig.savefig(OUT / "material_l0_vs_l2.png", dpi=110)
 
 # --- the mu / r_p trade-off ----------------------------------------------------------------------
-r_p = 1e-5
+r_p = 2e-4  # the default
 ratios = (0.01, 1.0) if SMALL else (0.001, 0.01, 0.1, 1.0)
 counts = []
 for ratio in ratios:

@@ -355,12 +355,48 @@ def test_bar_full_settings(extra):
 
 
 def test_l0_gives_fewer_regions_than_l2_on_three_materials():
-    p0 = figure_problem(20, mu=1e-6, r_p=1e-5)
-    p2 = figure_problem(20, regularization="l2", mu=1e-6)
+    p0 = figure_problem(20, mu=1e-6, r_p=1e-5, weights="sum")
+    p2 = figure_problem(20, regularization="l2", mu=1e-6, weights="sum")
     r0 = run(p0, Settings(max_iterations=8, inner_iterations=10, refit_iterations=30))
     r2 = run(p2, Settings(l2_iterations=80))
     assert r0.n_regions < r2.n_regions
     assert r0.eps_u_max < 0.05
+
+
+def test_mean_weights_are_the_summed_weights_times_observed_over_pairs():
+    """weights="mean" reads μ, r_p per observed component and per adjacent pair: the run equals
+    the paper-form ("sum") run with both multiplied by n_obs / n_pairs."""
+    p = bar_problem(1, mu=3e-6, r_p=2e-4)
+    n_pairs = len(face_adjacency(p.mesh))
+    assert n_pairs == 31 * 16 + 32 * 2 * 3 * 4  # 4 x 4 x 32 cells: x-, y- and z-faces
+    assert p.n_observed == 3 * 2 * 25  # the free end and the mid-length section
+    scale = p.n_observed / n_pairs
+    assert p.weight_scale(n_pairs) == pytest.approx(scale)
+    settings = Settings(max_iterations=2, inner_iterations=3, refit_iterations=0)
+    mean = run(p, settings)
+    summed = run(bar_problem(1, mu=3e-6 * scale, r_p=2e-4 * scale, weights="sum"), settings)
+    assert mean.summary()["mu_sum"] == pytest.approx(3e-6 * scale)
+    assert mean.summary()["r_p_sum"] == pytest.approx(2e-4 * scale)
+    np.testing.assert_allclose(mean.E.numpy(), summed.E.numpy(), rtol=1e-12)
+    with pytest.raises(TorchFEMError, match="weights must be one of"):
+        bar_problem(0, weights="total")
+
+
+def test_merge_small_regions_joins_the_closest_neighbour():
+    from designs.material.optimize import merge_small_regions
+
+    # a chain of 7 cells and a separate cell 7: regions {0,1,2}, {3}, {4,5,6}, {7}
+    pairs = np.array([[0, 1], [1, 2], [2, 3], [3, 4], [4, 5], [5, 6]])
+    labels = np.array([0, 0, 0, 1, 2, 2, 2, 3])
+    x = np.array([1.0, 1.0, 1.0, 1.9, 2.0, 2.0, 2.0, 5.0])
+    out, merged = merge_small_regions(labels, pairs, x, min_cells=2)
+    # cell 3 (1.9) joins {4,5,6} (mean 2.0), not {0,1,2} (1.0); cell 7 has no neighbour: kept
+    assert merged == 1
+    assert len(set(out[[3, 4, 5, 6]])) == 1 and out[3] != out[0] and len(np.unique(out)) == 3
+    # a chain where the smallest goes first and the merged region may still be small
+    labels = np.array([0, 1, 2, 2, 2, 2, 2, 3])
+    out, merged = merge_small_regions(labels, pairs, x, min_cells=3)
+    assert merged == 2 and len(np.unique(out[:7])) == 1
 
 
 # ---------------------------------------------------------------------------- TOML, CLI, output

@@ -4,6 +4,8 @@ every call only scatters new element values into it.
 
 from __future__ import annotations
 
+import warnings
+
 import torch
 
 from .linalg.pattern import SparsePattern
@@ -34,6 +36,11 @@ class Assembler:
         self._keep = None if self._all_kept else keep
         self._slot = slot.to(torch.int32) if len(cols) < 2**31 else slot
         self.pattern = SparsePattern(crow, cols, rows, n)
+        self._shared = None  # (Ke0, its scale map, calls) for scaled_values
+
+    #: Largest scale map (entries) that :meth:`scaled_values` builds: 16M entries, 256 MiB
+    #: (2D grids to ~250k cells, 3D to ~28k hexes); larger meshes keep the scatter.
+    SCALE_MAP_ENTRIES = 2**24
 
     @property
     def n_free(self) -> int:
@@ -46,6 +53,51 @@ class Assembler:
             src = src[self._keep]
         out = src.new_zeros(self.pattern.nnz)
         return out.index_add(0, self._slot, src)
+
+    def scaled_values(self, Ke0: torch.Tensor, scale: torch.Tensor) -> torch.Tensor:
+        """CSR values (nnz,) of ``Σ_e scale_e Ke0`` for one element matrix ``Ke0`` (kd, kd)
+        shared by every cell (a :class:`~torchfem.Grid`), differentiable in ``scale`` (n_cells,).
+
+        The values are linear in ``scale``: from the second call with the same ``Ke0`` they come
+        from a sparse map (nnz, n_cells) built once, one sparse mat-vec instead of expanding and
+        scattering n_cells·kd² entries (352×176 quads: 0.10 → 0.02 CPU s; the map costs about
+        0.9 s to build, so a one-off solve keeps the scatter).
+        """
+        n, kd = scale.shape[0], Ke0.shape[-1]
+        entries = n * kd * kd if self._all_kept else int(self._keep.sum())
+        if Ke0.requires_grad or entries > self.SCALE_MAP_ENTRIES:
+            return self.values(Ke0.expand(n, kd, kd) * scale[:, None, None])
+        if self._shared is None or self._shared[0] is not Ke0:
+            self._shared = (Ke0, None, 0)
+        Ke0_, fmap, calls = self._shared
+        if fmap is None:
+            if calls == 0:  # first call: a one-off solve does not pay for the map
+                self._shared = (Ke0, None, 1)
+                return self.values(Ke0.expand(n, kd, kd) * scale[:, None, None])
+            fmap = self._scale_map(Ke0, n)
+            self._shared = (Ke0, fmap, 2)
+        return _ScaledValues.apply(scale, fmap, Ke0, self)
+
+    def _scale_map(self, Ke0: torch.Tensor, n: int) -> torch.Tensor:
+        kd2 = Ke0.numel()
+        cell = torch.arange(n, device=Ke0.device).repeat_interleave(kd2)
+        weight = Ke0.detach().reshape(-1).repeat(n)
+        if not self._all_kept:
+            cell, weight = cell[self._keep], weight[self._keep]
+        index = torch.stack([self._slot.long(), cell])
+        with warnings.catch_warnings():  # torch flags sparse CSR as beta
+            warnings.simplefilter("ignore", UserWarning)
+            coo = torch.sparse_coo_tensor(
+                index, weight, (self.pattern.nnz, n), check_invariants=False
+            )
+            return coo.coalesce().to_sparse_csr()
+
+    def _scatter_back(self, g: torch.Tensor, Ke0: torch.Tensor) -> torch.Tensor:
+        """∂/∂scale of ``gᵀ values``: per cell ``Σ_ij g[slot(e,i,j)] Ke0_ij``."""
+        full = g[self._slot.long()]
+        if not self._all_kept:
+            full = g.new_zeros(self._keep.shape[0]).masked_scatter(self._keep, full)
+        return full.reshape(-1, Ke0.numel()) @ Ke0.detach().reshape(-1)
 
     def reduce(self, vector: torch.Tensor) -> torch.Tensor:
         """Restrict full-dof vectors (..., n_dofs) to free dofs (..., n_free)."""
@@ -145,3 +197,18 @@ def _blocked_pattern(cell_dofs, index, d):
     keep = keep_f[elem_full]
     slot = reduced[elem_full[keep]]
     return crow, cols, rows, slot, keep
+
+
+class _ScaledValues(torch.autograd.Function):
+    """values = map @ scale, with the gradient gathered back per cell (no transposed map)."""
+
+    @staticmethod
+    def forward(ctx, scale, fmap, Ke0, assembler):
+        ctx.Ke0, ctx.assembler = Ke0, assembler
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", UserWarning)
+            return (fmap @ scale.unsqueeze(1)).squeeze(1)
+
+    @staticmethod
+    def backward(ctx, g):
+        return ctx.assembler._scatter_back(g, ctx.Ke0), None, None, None

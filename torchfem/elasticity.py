@@ -252,8 +252,12 @@ class Elasticity:
             if name == "multigrid":
                 return self._solve_matrix_free(scale, F)
         asm = self.assembler
-        Ke = self.element_stiffness(scale, C=C, nodes=nodes)
-        values = asm.values(Ke)
+        Ke = None
+        if scale is not None and self._shared_matrix(C, nodes):
+            values = asm.scaled_values(self._reference_stiffness, self._check_scale(scale))
+        else:
+            Ke = self.element_stiffness(scale, C=C, nodes=nodes)
+            values = asm.values(Ke)
         b = asm.reduce(F).T.contiguous()  # (n_free, n_cases)
         x = solve(asm.pattern, values, b, name, **self._solver_context(scale, C, nodes, Ke))
         u = asm.expand(x.T.contiguous())

@@ -141,3 +141,23 @@ def test_mesh_cell_matrices_are_kept_unless_they_carry_gradients():
     for _ in range(2):  # a cached graph would fail on the second backward
         graded.element_stiffness().sum().backward()
     assert E.grad is not None
+
+
+@pytest.mark.parametrize("shape", [(6, 4), (3, 2, 2)])
+def test_scaled_values_map_matches_scatter_and_gradcheck(shape):
+    """From the second call a Grid's K values come from a linear map of the cell scales: same
+    values as the per-cell scatter (with fixed dofs dropped), exact gradients."""
+    g = Grid(shape)
+    fe = Elasticity(g, Isotropic(E=1.0, nu=0.3))
+    fe.fix(g.select_nodes(where=lambda x: x[:, 0] < 1e-9))
+    fe.add_force(g.select_nodes(where=lambda x: x[:, 0] > shape[0] - 1e-9), force=[0.0, -1.0]
+                 + [0.0] * (len(shape) - 2))  # fmt: skip
+    asm, K0 = fe.assembler, fe._reference_stiffness
+    s = torch.rand(g.n_cells) + 0.1
+    ref = asm.values(K0.expand(g.n_cells, -1, -1) * s[:, None, None])
+    for call in range(3):
+        assert torch.allclose(asm.scaled_values(K0, s), ref, rtol=0, atol=1e-14)
+        assert (asm._shared[1] is not None) == (call > 0)  # the map from the second call
+    x = s.clone().requires_grad_(True)
+    assert torch.autograd.gradcheck(lambda t: asm.scaled_values(K0, t), (x,))
+    assert torch.autograd.gradcheck(lambda t: fe.solve(t).compliance(), (x,))

@@ -86,7 +86,7 @@ def observability(extra: int, factor: float = 1.7) -> dict:
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--cases", nargs="+", default=list(PAPER))
+    ap.add_argument("--cases", nargs="+", default=list(PAPER), choices=list(PAPER))
     ap.add_argument(
         "--height", type=int, default=80, help="figure height in cells (80: ~12k hexes)"
     )

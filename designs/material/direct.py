@@ -22,14 +22,13 @@ with a fresh assembly, analysis and graph per call.
 from __future__ import annotations
 
 import time
-import weakref
 
 import numpy as np
 import scipy.sparse as sp
 import torch
 
 from torchfem import Elasticity
-from torchfem.errors import UnderConstrainedError
+from torchfem.linalg import PardisoCholesky
 
 
 class LinearStiffness:
@@ -102,67 +101,27 @@ class LinearStiffness:
         return np.einsum("mak,mak->m", Le, KU)
 
 
-# Below this many unknowns PARDISO runs single-threaded: on a small system its threads spend more
-# time waiting for each other (and for a busy machine's cores) than computing; measured on the
-# 2-core machine, a 2.5k-dof factorization took 8 ms on one thread and 25-130 ms on two.
-SERIAL_BELOW = 20_000
-
-
 class PardisoFactor:
     """PARDISO (symmetric positive definite) for the matrices of one :class:`LinearStiffness`:
-    the symbolic analysis once, a numeric factorization per new matrix.
-
-    Parameters
-    ----------
-    n : number of unknowns; below :data:`SERIAL_BELOW` MKL runs on one thread during the calls.
+    the core's :class:`~torchfem.linalg.PardisoCholesky` on its upper-triangle structure, so the
+    symbolic analysis runs once and every new matrix is one numeric factorization (single-
+    threaded with minimum-degree ordering below :data:`torchfem.linalg.pardiso.SERIAL_BELOW`
+    unknowns, where PARDISO's threads wait longer than they compute).
     """
 
-    def __init__(self, n: int):
-        from pypardiso import PyPardisoSolver
+    def __init__(self, K: LinearStiffness):
+        self.chol = PardisoCholesky(K.indptr, K.indices)
 
-        from torchfem.linalg.backends import _locate_mkl
-
-        _locate_mkl()
-        self.ps = PyPardisoSolver(mtype=2)
-        self.threads = 1 if n < SERIAL_BELOW else 0  # 0: MKL's own choice
-        self.ps.set_iparm(1, 1)  # use the iparm values below, not defaults
-        # fill-reducing ordering: minimum degree on small systems (the bar's factor: 40 Mflop
-        # against 69 with METIS), parallel nested dissection (METIS) on large ones
-        self.ps.set_iparm(2, 0 if self.threads == 1 else 3)
-        self.analysed = False
-        self.factorizations = 0
-        self.A = None
-        weakref.finalize(self, self.ps.free_memory, True)
-
-    def _call(self, phase: int, A, b):
-        self.ps.set_phase(phase)
-        if not self.threads:
-            return self.ps._call_pardiso(A, b)
-        # a thread-local MKL setting, restored after the call (0 = back to the global one)
-        previous = self.ps.libmkl.MKL_Set_Num_Threads_Local(self.threads)
-        try:
-            return self.ps._call_pardiso(A, b)
-        finally:
-            self.ps.libmkl.MKL_Set_Num_Threads_Local(previous)
+    @property
+    def factorizations(self) -> int:
+        return self.chol.factorizations
 
     def factor(self, A: sp.csr_matrix) -> None:
-        zero = np.zeros((A.shape[0], 1))
-        try:
-            if not self.analysed:
-                self._call(11, A, zero)
-                self.analysed = True
-            self._call(22, A, zero)
-        except Exception as exc:  # pypardiso raises on non-positive pivots
-            raise UnderConstrainedError(f"PARDISO factorization failed: {exc}") from None
-        self.A = A
-        self.factorizations += 1
+        self.chol.factor(A.data)
 
     def solve(self, b: np.ndarray) -> np.ndarray:
         """K⁻¹ b for (n, k) ``b`` with the current factor."""
-        x = self._call(33, self.A, np.asfortranarray(b))
-        if not np.isfinite(x).all():
-            raise UnderConstrainedError("PARDISO solve produced non-finite values")
-        return x
+        return self.chol.solve(b)
 
 
 # Factorization reuse (DirectFidelity._solve) from this many unknowns. Measured on the loaded
@@ -216,7 +175,7 @@ class DirectFidelity:
         # on the pivot order), so check the supports up front, as the core's solve does
         model.check_constraints_once()
         self.K = LinearStiffness(model)
-        self.factor = PardisoFactor(self.K.n)
+        self.factor = PardisoFactor(self.K)
         self.dim = model.dim
         self.n_nodes = model.mesh.n_nodes
         F = model.forces.detach().cpu().numpy()  # (n_cases, n_dofs)

@@ -10,7 +10,6 @@ for structured grids); backends ignore what they do not use.
 from __future__ import annotations
 
 import importlib.util
-import os
 from collections.abc import Callable
 from dataclasses import dataclass, field
 
@@ -155,19 +154,6 @@ def _pardiso(pattern, values, **context):
 
     lease = pooled(pattern, values)
     return Solver(lease.solve, "pardiso")  # the bound method keeps the lease
-
-
-def _locate_mkl() -> None:
-    """pypardiso searches the whole environment for libmkl_rt on every solver it creates
-    (~0.5 s); find it once and tell it through its environment variable."""
-    if os.environ.get("PYPARDISO_MKL_RT"):
-        return
-    import glob
-    import sys
-
-    found = sorted(glob.glob(f"{sys.prefix}/lib/libmkl_rt.so*"), key=len)
-    if found:
-        os.environ["PYPARDISO_MKL_RT"] = found[0]
 
 
 @register_backend("splu")

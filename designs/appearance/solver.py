@@ -15,11 +15,10 @@ from dataclasses import dataclass, field
 import torch
 
 from torchfem.errors import TorchFEMError
-from torchfem.optim import MMA
+from torchfem.optim import GCMMA, MMA
 
 from .energy import binary_appearance_energy, match_counts
 from .exemplars import downsample_exemplar, make_exemplar
-from .gcmma import LazyGCMMA
 from .matching import (
     ExemplarIndex,
     exact_matches,
@@ -61,7 +60,7 @@ class AppearanceSettings:
     move, max_inner : GCMMA move limit and inner-iteration cap.
     raa_memory : GCMMA starts each step's curvatures at no less than this fraction of the
         previous step's final ones (Svanberg 2002; 0: from the gradients alone, as ``gcmmasub``),
-        see :class:`~designs.appearance.gcmma.LazyGCMMA`. Off by default: 0.1 saved 20 % of
+        see :class:`torchfem.optim.GCMMA`. Off by default: 0.1 saved 20 % of
         the inner iterations on a 96x48 bridge but, at 62k cells, no time and a 10 % higher
         appearance energy (smaller steps).
     move_copt : MMA move limit of the C_opt runs.
@@ -349,7 +348,7 @@ class _LevelRun:
         return A * (OBJECTIVE_SCALE / (self.total * self.model.copies))
 
     def objective(self, xd):
-        """The objective alone, without gradients (LazyGCMMA's first check of a candidate)."""
+        """The objective alone, without gradients (GCMMA's first check of a candidate)."""
         t0 = time.perf_counter()
         with torch.no_grad():
             A = self.energy(xd)
@@ -401,7 +400,7 @@ class _LevelRun:
         is violated). Returns the full field, the matches and the iteration count."""
         model, s, clock = self.model, self.s, self.clock
         xd = model.design(x0).clamp(0, 1).requires_grad_(True)
-        opt = LazyGCMMA(
+        opt = GCMMA(
             [xd], lower=0.0, upper=1.0, move=s.move, max_inner=s.max_inner,
             raa_memory=s.raa_memory,
         )  # fmt: skip

@@ -257,9 +257,9 @@ def _projection_problem(n=20, seed=0):
 
 
 def _run_gcmma(kind, t, V, steps=25):
-    """``steps`` steps of GCMMA (``kind="gcmma"``), LazyGCMMA without the objective closure
-    (``"plain"``) or with it and raa memory (``"lazy"``); returns x and the closure calls."""
-    from designs.appearance.gcmma import LazyGCMMA
+    """``steps`` steps of GCMMA (``kind="gcmma"``), GCMMA with explicit raa_memory=0 and no
+    objective closure (``"plain"``) or with the objective closure and raa memory (``"lazy"``);
+    returns x and the closure calls."""
     from torchfem.optim import GCMMA
 
     x = torch.full_like(t, 0.5).requires_grad_(True)
@@ -275,7 +275,7 @@ def _run_gcmma(kind, t, V, steps=25):
     if kind == "gcmma":
         opt = GCMMA([x], lower=0.0, upper=1.0, move=0.5)
     else:
-        opt = LazyGCMMA([x], lower=0.0, upper=1.0, move=0.5, raa_memory=0.1 * (kind == "lazy"))
+        opt = GCMMA([x], lower=0.0, upper=1.0, move=0.5, raa_memory=0.1 * (kind == "lazy"))
     for _ in range(steps):
         opt.step(closure, **({"objective": objective} if kind == "lazy" else {}))
         # the accepted point of every step is conservative for the objective and constraint
@@ -296,10 +296,10 @@ def test_lazy_gcmma_reaches_the_closed_form_optimum():
 
 
 def test_lazy_gcmma_validates_raa_memory():
-    from designs.appearance.gcmma import LazyGCMMA
+    from torchfem.optim import GCMMA
 
     with pytest.raises(TorchFEMError, match="raa_memory"):
-        LazyGCMMA([torch.zeros(3, requires_grad=True)], raa_memory=2.0)
+        GCMMA([torch.zeros(3, requires_grad=True)], raa_memory=2.0)
 
 
 def test_upsample_matches_keeps_coherence():

@@ -60,19 +60,9 @@ def to_result(result) -> Result:
         cell_size=cell,
         origin=origin,
         problem=p.to_dict(),
-        settings={
-            "method": p.method,
-            "subspace": p.subspace,
-            "tau": p.tau,
-            "tol": p.tol,
-            "max_evals": p.max_evals,
-        },
+        settings=_settings(p),
         summary={**result.summary(), "spectrum": spectrum_dict(result)},
-        history={
-            "objective": opt.history["objective"],
-            "space": opt.history["space"],
-            "time_s": opt.history["time"],
-        },
+        history=_history(opt),
         timings={"total_s": result.seconds},
         seed=p.seed,
         fields={
@@ -99,6 +89,18 @@ def to_result(result) -> Result:
     )
 
 
+def _settings(p) -> dict:
+    """The optimizer settings of a frequency problem, as a result directory records them."""
+    return {"method": p.method, "subspace": p.subspace, "tau": p.tau, "tol": p.tol,
+            "max_evals": p.max_evals}  # fmt: skip
+
+
+def _history(opt) -> dict:
+    """The optimizer's per-evaluation history: objective, space (full/sub) and time."""
+    h = opt.history
+    return {"objective": h["objective"], "space": h["space"], "time_s": h["time"]}
+
+
 def _bell_result(result) -> Result:
     """A bell is a surface, not a plate: ``nodes``/``faces`` hold its closed surface (outer,
     inner and lip), ``wall`` the thickness per outer vertex; ``density`` is one cell over the
@@ -113,19 +115,9 @@ def _bell_result(result) -> Result:
         cell_size=tuple((hi - lo).tolist()),
         origin=tuple(lo.tolist()),
         problem={"shape": "bell", **p.to_dict()},
-        settings={
-            "method": p.method,
-            "subspace": p.subspace,
-            "tau": p.tau,
-            "tol": p.tol,
-            "max_evals": p.max_evals,
-        },
+        settings=_settings(p),
         summary={**result.summary(), "spectrum": spectrum_dict(result)},
-        history={
-            "objective": opt.history["objective"],
-            "space": opt.history["space"],
-            "time_s": opt.history["time"],
-        },
+        history=_history(opt),
         timings={"total_s": result.seconds},
         fields={
             "nodes": V,

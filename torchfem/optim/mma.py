@@ -22,7 +22,7 @@ from ._base import ConstrainedOptimizer
 __all__ = ["GCMMA", "MMA", "dual_subsolv", "kkt_residual", "primal_dual_subsolv", "subsolv"]
 
 
-def subsolv(low, upp, alfa, beta, p0, q0, P, Q, a0, a, b, c, d, epsimin=1e-7):
+def subsolv(low, upp, alfa, beta, p0, q0, P, Q, a0, a, b, c, d, epsimin=1e-7, lam0=None):
     """Solve the MMA subproblem (Svanberg's standard form).
 
     minimize   Σ_j (p0_j/(u_j−x_j) + q0_j/(x_j−l_j)) + a0 z + Σ_i (c_i y_i + d_i y_i²/2)
@@ -33,6 +33,8 @@ def subsolv(low, upp, alfa, beta, p0, q0, P, Q, a0, a, b, c, d, epsimin=1e-7):
     ----------
     low, upp, alfa, beta, p0, q0 : (n,).  P, Q : (m, n).  a, b, c, d : (m,).  a0 : float.
     epsimin : final barrier parameter of the primal–dual method.
+    lam0 : (m,) optional start of the dual iteration, e.g. the previous subproblem's
+        multipliers (the GCMMA inner loop re-solves with only the curvatures changed).
 
     Returns
     -------
@@ -51,13 +53,15 @@ def subsolv(low, upp, alfa, beta, p0, q0, P, Q, a0, a, b, c, d, epsimin=1e-7):
     (:func:`primal_dual_subsolv`) is used.
     """
     if bool((a == 0).all()):
-        x, y, z, lam, converged = dual_subsolv(low, upp, alfa, beta, p0, q0, P, Q, b, c, d)
+        x, y, z, lam, converged = dual_subsolv(
+            low, upp, alfa, beta, p0, q0, P, Q, b, c, d, lam0=lam0
+        )
         if converged:
             return x, y, z, lam
     return primal_dual_subsolv(low, upp, alfa, beta, p0, q0, P, Q, a0, a, b, c, d, epsimin)
 
 
-def dual_subsolv(low, upp, alfa, beta, p0, q0, P, Q, b, c, d, tol=1e-10, max_iter=50):
+def dual_subsolv(low, upp, alfa, beta, p0, q0, P, Q, b, c, d, tol=1e-10, max_iter=50, lam0=None):
     """The MMA subproblem with ``a = 0`` solved by projected Newton on its dual.
 
     For multipliers λ >= 0 the Lagrangian separates: each ``x_j`` minimizes
@@ -73,7 +77,8 @@ def dual_subsolv(low, upp, alfa, beta, p0, q0, P, Q, b, c, d, tol=1e-10, max_ite
     as :func:`subsolv` (without ``a0``, ``a``: ``a = 0``); ``tol``: stop when the projected
     gradient (the constraint violation and complementarity) of each constraint is below
     ``tol · (1 + |b_i| + Σ_j (P_ij/(u_j−x_j) + Q_ij/(x_j−l_j)))``, relative to the terms it sums;
-    ``max_iter``: iteration cap.
+    ``max_iter``: iteration cap; ``lam0``: start (default all ones; negative entries are
+    clipped to 0).
 
     Returns
     -------
@@ -100,7 +105,7 @@ def dual_subsolv(low, upp, alfa, beta, p0, q0, P, Q, b, c, d, tol=1e-10, max_ite
         err = float((pg.abs() / (1 + gsum + b.abs())).max()) if m else 0.0
         return x, y, W, grad, err, (plam, qlam, uxinv, xlinv)
 
-    lam = torch.ones(m, **dt)
+    lam = torch.ones(m, **dt) if lam0 is None else lam0.to(**dt).clamp(min=0)
     x, y, W, grad, err, aux = primal(lam)
     converged = False
     for _ in range(max_iter):
@@ -353,12 +358,18 @@ class _MMABase(ConstrainedOptimizer):
             xold1 = xold2 = x
         return k, xold1, xold2, low, upp
 
+    def _lam0(self, m):
+        """The previous step's multipliers as the start of this step's dual iteration (a
+        warm start: the subproblems of consecutive steps differ little)."""
+        lam = self.state[self._params()[0]].get("multipliers")
+        return lam if isinstance(lam, torch.Tensor) and lam.shape == (m,) else None
+
     def _hyper(self):
         return {k: self._group_vector(k) for k in ("move", "asyinit", "asyincr", "asydecr")}
 
     def _record(self, x, xnew, f0, g, df0, dg, lam, k, xold1, low, upp, **extra):
         self._set(xnew)
-        self._store(xold1=x, xold2=xold1, low=low, upp=upp, step=k)
+        self._store(xold1=x, xold2=xold1, low=low, upp=upp, step=k, multipliers=lam.clone())
         lo, hi = self._bounds()
         self.last = {
             "change": float((xnew - x).abs().max()),
@@ -386,9 +397,10 @@ class MMA(_MMABase):
     ``step(closure)``: the closure returns ``(objective, constraints)`` (constraints a tensor of
     shape (m,), a list of scalars, or a scalar; ``g <= 0`` is feasible), differentiated by
     autograd. Scale them to order 1–100 for best results (Svanberg's advice). Per-parameter state
-    (``step``, ``xold1``, ``xold2``, ``low``, ``upp``) is in ``state_dict()``, so a run resumes
-    exactly. After a step, ``last`` holds ``change``, ``multipliers`` and ``kkt`` (the KKT
-    residual at the point the step started from).
+    (``step``, ``xold1``, ``xold2``, ``low``, ``upp``, and ``multipliers``, which start the next
+    step's subproblem) is in ``state_dict()``, so a run resumes exactly. After a step, ``last``
+    holds ``change``, ``multipliers`` and ``kkt`` (the KKT residual at the point the step
+    started from).
 
     Examples
     --------
@@ -441,7 +453,9 @@ class MMA(_MMABase):
         p0, q0, P, Q = _approximation(x, low, upp, xmin, xmax, df0, dg, self.raa0, raa)
         b = P @ (1 / (upp - x)) + Q @ (1 / (x - low)) - g
         a0, a, c, d = self._constants(m, x)
-        xnew, y, z, lam = subsolv(low, upp, alfa, beta, p0, q0, P, Q, a0, a, b, c, d, self.epsimin)
+        xnew, y, z, lam = subsolv(
+            low, upp, alfa, beta, p0, q0, P, Q, a0, a, b, c, d, self.epsimin, self._lam0(m)
+        )
         self._record(x, xnew, f0, g, df0, dg, lam, k, xold1, low, upp)
         return f0
 
@@ -534,12 +548,14 @@ class GCMMA(_MMABase):
         alfa, beta = self._move_limits(x, low, upp, xmin, xmax, h["move"])
         a0, a, c, d = self._constants(m, x)
 
-        def solve_sub(raa0, raa):
+        def solve_sub(raa0, raa, lam0):
             p0, q0, P, Q = _approximation(x, low, upp, xmin, xmax, df0, dg, raa0, raa)
             uxinv, xlinv = 1 / (upp - x), 1 / (x - low)
             r0 = f0 - p0 @ uxinv - q0 @ xlinv
             r = g - P @ uxinv - Q @ xlinv
-            xn, y, z, lam = subsolv(low, upp, alfa, beta, p0, q0, P, Q, a0, a, -r, c, d)
+            xn, y, z, lam = subsolv(
+                low, upp, alfa, beta, p0, q0, P, Q, a0, a, -r, c, d, self.epsimin, lam0
+            )
             uxinv, xlinv = 1 / (upp - xn), 1 / (xn - low)
             return xn, lam, r0 + p0 @ uxinv + q0 @ xlinv, r + P @ uxinv + Q @ xlinv
 
@@ -548,7 +564,7 @@ class GCMMA(_MMABase):
             xxxl = (xnew - x) / (xnew - low)
             return max(float((xxux * xxxl) @ ((upp - low) / span)), 1e-12)
 
-        xnew, lam, f0app, gapp = solve_sub(raa0, raa)
+        xnew, lam, f0app, gapp = solve_sub(raa0, raa, self._lam0(m))
         cheap = full = evaluations = 0  # inner iterations rejected by the objective / in full
         lazy = objective is not None
         while True:
@@ -558,7 +574,7 @@ class GCMMA(_MMABase):
                 if bool(f0new > f0app + self.epsimin):  # rejected without the constraints
                     cheap += 1
                     raa0 = min(1.1 * (raa0 + float(f0new - f0app) / raacof(xnew)), 10 * raa0)
-                    xnew, lam, f0app, gapp = solve_sub(raa0, raa)
+                    xnew, lam, f0app, gapp = solve_sub(raa0, raa, lam)
                     continue
             f0new, gnew, _, _ = self._evaluate(closure, grad=False)
             evaluations += 1
@@ -574,7 +590,7 @@ class GCMMA(_MMABase):
                 raa0 = min(1.1 * (raa0 + float(f0new - f0app) / cof), 10 * raa0)
             zzz = torch.minimum(1.1 * (raa + (gnew - gapp) / cof), 10 * raa)
             raa = torch.where(gnew - (gapp + 0.5 * self.epsimin) > 0, zzz, raa)
-            xnew, lam, f0app, gapp = solve_sub(raa0, raa)
+            xnew, lam, f0app, gapp = solve_sub(raa0, raa, lam)
         self._raa_prev = (raa0, raa)
         self._set(x)
         self._record(

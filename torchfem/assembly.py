@@ -84,13 +84,19 @@ class Assembler:
         weight = Ke0.detach().reshape(-1).repeat(n)
         if not self._all_kept:
             cell, weight = cell[self._keep], weight[self._keep]
-        index = torch.stack([self._slot.long(), cell])
+        # CSR straight from the slots: a cell's entries land in distinct slots, so sorting them
+        # by slot (stable: cells ascending within a row) is the whole build (352x176: 0.62 s ->
+        # 0.40 s against a COO coalesce)
+        slot = self._slot.long()
+        order = torch.argsort(slot, stable=True)
+        nnz = self.pattern.nnz
+        crow = torch.zeros(nnz + 1, dtype=torch.long, device=Ke0.device)
+        crow[1:] = torch.cumsum(torch.bincount(slot, minlength=nnz), 0)
         with warnings.catch_warnings():  # torch flags sparse CSR as beta
             warnings.simplefilter("ignore", UserWarning)
-            coo = torch.sparse_coo_tensor(
-                index, weight, (self.pattern.nnz, n), check_invariants=False
+            return torch.sparse_csr_tensor(
+                crow, cell[order], weight[order], (nnz, n), check_invariants=False
             )
-            return coo.coalesce().to_sparse_csr()
 
     def _scatter_back(self, g: torch.Tensor, Ke0: torch.Tensor) -> torch.Tensor:
         """∂/∂scale of ``gᵀ values``: per cell ``Σ_ij g[slot(e,i,j)] Ke0_ij``."""

@@ -16,7 +16,8 @@ Pairs whose cell ``e`` falls outside the grid are left out. Two implementations:
 * :func:`binary_appearance_energy` uses the fact that the paper's exemplar is black and white:
   then each cell only needs how many of its terms ask for solid (``n1``) and for void (``n0``),
   ``Ã = Σ_e n1_e φ(x_e − 1) + n0_e φ(x_e)``, which :func:`match_counts` computes once per
-  matching with one ``fold``. Both are plain torch, so autograd gives the gradient.
+  matching with ``N²`` shifted additions (what ``fold`` does). Both are plain torch, so
+  autograd gives the gradient.
 """
 
 from __future__ import annotations
@@ -154,15 +155,24 @@ def match_counts(exemplar_patches_: torch.Tensor, rows: torch.Tensor, shape, del
 
     Returns
     -------
-    n1, n_terms : (a, b) tensors in the patches' dtype; ``n0 = n_terms − n1``.
+    n1, n_terms : (a, b) tensors in the patches' dtype (float32 for integer patches, e.g. the
+        uint8 ``ExemplarIndex.gather_patches``); ``n0 = n_terms − n1``.
     """
     N = 2 * delta + 1
-    z = exemplar_patches_[rows]  # (n_cells, N²): neighbourhood asked by each cell c
-    n1 = F.fold(z.T[None], tuple(shape), N, padding=delta)[0, 0]
-    # cells within δ along each axis, inside the grid: n_terms is their outer product
     a, b = shape
+    dtype = torch.float32 if not exemplar_patches_.is_floating_point() else exemplar_patches_.dtype
+    # the neighbourhood asked by each cell c, offsets first: (N, N, a, b)
+    z = exemplar_patches_[rows].T.contiguous().reshape(N, N, a, b)
+    # what fold does (value of cell c at offset o lands on c + o), as N² shifted adds on the
+    # padded grid: 3x faster than fold at 352x176 (bytes gathered, no im2col buffer)
+    padded = torch.zeros((a + 2 * delta, b + 2 * delta), dtype=dtype, device=z.device)
+    for i in range(N):
+        for j in range(N):
+            padded[i : i + a, j : j + b] += z[i, j]
+    n1 = padded[delta : delta + a, delta : delta + b]
+    # cells within δ along each axis, inside the grid: n_terms is their outer product
     per_axis = [
-        (torch.clamp(i, max=delta) + torch.clamp(n - 1 - i, max=delta) + 1).to(z.dtype)
+        (torch.clamp(i, max=delta) + torch.clamp(n - 1 - i, max=delta) + 1).to(dtype)
         for n in (a, b)
         for i in [torch.arange(n, device=z.device)]
     ]

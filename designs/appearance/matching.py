@@ -120,7 +120,9 @@ def _costs(W, P, rows, penalty, chunk, cells=None):
     """Data term (plus occurrence penalty) of patch ``rows[i]`` for cell ``cells[i]`` (all
     cells in order when ``cells`` is None), (len(rows),)."""
     out = torch.empty(len(rows), dtype=W.dtype, device=W.device)
-    for s in range(0, len(rows), chunk):  # chunks bound the (chunk, N²) temporaries
+    # chunks bound the (chunk, N²) temporaries; 8192 rows (7 MB) stay in cache: 1.5x faster
+    # PatchMatch at 62k cells than 32768
+    for s in range(0, len(rows), chunk):
         r = rows[s : s + chunk]
         w = W[s : s + chunk] if cells is None else W.index_select(0, cells[s : s + chunk])
         out[s : s + chunk] = (w * P.index_select(0, r)).sum(1)
@@ -140,7 +142,7 @@ def patchmatch(
     passes: int = 1,
     jumps=(1,),
     generator: torch.Generator | None = None,
-    chunk: int = 1 << 15,
+    chunk: int = 1 << 13,
 ):
     """Improve the nearest-neighbourhood field of a density field.
 

@@ -418,7 +418,7 @@ def run_planes(
             )  # fmt: skip
             occurrence[k] = occurrence_map(indices[k], matches[k])
             n1, nt = match_counts(
-                indices[k].patches, indices[k].rows(matches[k]), model.image_shape, s.delta
+                indices[k].gather_patches, indices[k].rows(matches[k]), model.image_shape, s.delta
             )
             counts.append((n1.to(torch.float64), nt.to(torch.float64)))
         state["counts"] = counts

@@ -310,7 +310,7 @@ def _measure_appearance(x, index, matches, settings, generator, passes, jumps=(8
             x, index, matches, None, r=settings.r, lambda_occ=0.0, passes=passes,
             jumps=jumps, generator=generator,
         )  # fmt: skip
-    n1, nt = match_counts(index.patches, index.rows(m), x.shape, settings.delta)
+    n1, nt = match_counts(index.gather_patches, index.rows(m), x.shape, settings.delta)
     return float(binary_appearance_energy(x, n1, nt, r=settings.r, eps=0.0)), m
 
 
@@ -335,7 +335,9 @@ class _LevelRun:
         occurrence = occurrence_map(self.index, matches)
         self.clock.add("matching_s", t0)
         t0 = time.perf_counter()
-        n1, nt = match_counts(self.index.patches, self.index.rows(matches), model.shape, s.delta)
+        n1, nt = match_counts(
+            self.index.gather_patches, self.index.rows(matches), model.shape, s.delta
+        )
         self.n1, self.nt = n1.to(torch.float64), nt.to(torch.float64)
         self.total = float(self.nt.sum())
         self.clock.add("appearance_s", t0)

@@ -142,6 +142,12 @@ def test_binary_counts_form_equals_general_form():
     torch.testing.assert_close(g1, appearance_gradient(x, z, delta=2, eps=1e-4))
     # interior cells have all N^2 terms, corners (delta+1)^2
     assert float(nt[4, 3]) == 25 and float(nt[0, 0]) == 9
+    # the byte patches the solver passes count the same as fold does on float patches
+    u1, ut = match_counts(index.gather_patches, index.rows(matches), x.shape, 2)
+    assert index.gather_patches.dtype == torch.uint8 and u1.dtype == torch.float32
+    rows = index.patches[index.rows(matches)]
+    fold = torch.nn.functional.fold(rows.T[None], tuple(x.shape), 5, padding=2)[0, 0]
+    assert torch.equal(u1, fold) and torch.equal(n1, fold) and torch.equal(ut, nt)
 
 
 # ---------------------------------------------------------------- matching

@@ -17,6 +17,7 @@ Usage::
 from __future__ import annotations
 
 import argparse
+import importlib
 import json
 import sys
 import time
@@ -94,6 +95,9 @@ def main() -> None:
     args = ap.parse_args()
     torch.set_num_threads(args.threads)
     torch.set_default_dtype(torch.float64)
+    # the first torch.optim optimizer of a process imports torch._dynamo (about 1.5 s here);
+    # load it before the clock starts, so that the rows time the method and not a module load
+    importlib.import_module("torch._dynamo")
     rows = [bench(c, args.device) for c in (args.case or ["62k", "202k"])]
     if args.json:
         print(json.dumps(rows, indent=1))

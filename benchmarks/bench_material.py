@@ -1,11 +1,12 @@
 """Benchmark of material design (Li & Zheng 2022): the bar with 0, 1, 2 extra vertex sets and the
-~12k-hex figure with 0 and 2 extra sets, at full settings. Prints one table row per case: ε_u
+~12k-hex figure with 0 and 2 extra sets, at full settings (``figure_l2``: the figure's one-set
+data with L2 smoothing instead, not in the paper). Prints one table row per case: ε_u
 (ours vs the paper), ε_E (eq. 16, a maximum) and the median relative error of E, regions, ADMM
 iterations, fidelity evaluations, numeric factorizations, CG iterations / CG-solved systems of
 the factorization reuse, time and time per factorization.
 
     .venv/bin/python benchmarks/bench_material.py [--cases bar0 bar1 bar2 figure] [--json]
-        [--reuse auto|on|off] [--observability]
+        [--reuse auto|on|off] [--observability] [--out DIR] [--plot PNG]
 
 ``--observability`` instead measures how well the bar's data see each element (docs/material.md,
 "Why ε_E is large"): the ε_u of the ground truth with one element's (or one cross-section's)
@@ -37,6 +38,8 @@ PAPER = {  # eps_u, time_s
     "figure": (0.0197, 12952.8),
     "figure2": (0.0112, 26025.3),  # the paper's Fig. 4(b) has one extra set; ours has two
 }
+# ours only: the figure's data (one set) with L2 smoothing (μ = 2e-5, as the docs example)
+EXTRA_CASES = ("figure_l2",)
 
 
 def case(name: str, height: int):
@@ -44,6 +47,8 @@ def case(name: str, height: int):
     adjacent pair, ``Problem.weights = "mean"``)."""
     if name.startswith("bar"):
         return bar_problem(int(name[3:]))
+    if name == "figure_l2":
+        return figure_problem(height, regularization="l2", mu=2e-5)
     return figure_problem(height, extra_sets=2 if name == "figure2" else 0)
 
 
@@ -86,7 +91,7 @@ def observability(extra: int, factor: float = 1.7) -> dict:
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--cases", nargs="+", default=list(PAPER), choices=list(PAPER))
+    ap.add_argument("--cases", nargs="+", default=list(PAPER), choices=[*PAPER, *EXTRA_CASES])
     ap.add_argument(
         "--height", type=int, default=80, help="figure height in cells (80: ~12k hexes)"
     )
@@ -103,6 +108,11 @@ def main(argv=None) -> int:
         help="per-element sensitivity of the bar's data instead of the runs",
     )
     ap.add_argument("--out", help="also save each case's E (Pa) as OUT/<case>_E.npy")
+    ap.add_argument(
+        "--plot",
+        metavar="PNG",
+        help="also draw the middle slice of the ground truth and of each figure case's E",
+    )
     args = ap.parse_args(argv)
     if args.reuse != "auto":
         direct.REUSE_ABOVE = 0 if args.reuse == "on" else sys.maxsize
@@ -121,11 +131,13 @@ def main(argv=None) -> int:
                 f"cross-section (clamp -> free end): " + " ".join(f"{v:.2%}" for v in sec[::4])
             )
         return 0
-    rows = []
+    rows, figures = [], []
     for name in args.cases:
         problem = case(name, args.height)
         r = run(problem, Settings())
-        paper_eps, paper_t = PAPER[name]
+        if problem.grid is not None:
+            figures.append((name, r))
+        paper_eps, paper_t = PAPER.get(name, (None, None))
         if args.out:
             Path(args.out).mkdir(parents=True, exist_ok=True)
             np.save(Path(args.out) / f"{name}_E.npy", r.E.cpu().numpy())
@@ -156,11 +168,13 @@ def main(argv=None) -> int:
             row = rows[-1]
             print(
                 f"{name:7s} cells={row['n_cells']:6d} eps_u={row['eps_u']:.4%} "
-                f"(paper {paper_eps:.2%}) eps_E={row['eps_E']:.2%} "
+                f"(paper {'-' if paper_eps is None else f'{paper_eps:.2%}'}) "
+                f"eps_E={row['eps_E']:.2%} "
                 f"median={row['median_rel_E']:.1%} regions={row['n_regions']:4d} "
                 f"it={row['iterations']:3d} evals={row['evaluations']:5d} "
                 f"fact={row['factorizations']:5d} cg={row['cg_iterations']:5d}/"
-                f"{row['cg_solves']:d} time={row['time_s']:7.1f}s (paper {paper_t:g}s) "
+                f"{row['cg_solves']:d} time={row['time_s']:7.1f}s "
+                f"(paper {'-' if paper_t is None else f'{paper_t:g} s'}) "
                 f"{row['time_per_factorization_s'] * 1e3:.0f} ms/fact "
                 f"(mu, r_p summed: {row['mu_sum']:.2g}, {row['r_p_sum']:.2g}; "
                 f"load {row['load_average']:.1f})",
@@ -168,7 +182,45 @@ def main(argv=None) -> int:
             )
     if args.json:
         print(json.dumps(rows))
+    if args.plot and figures:
+        plot_slices(figures, args.plot)
     return 0
+
+
+def plot_slices(results, path) -> None:
+    """Ground truth and each result's E on the middle y-slice of the figure's grid, one panel
+    each, titled with ε_u and the region count."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    def front(result, field):
+        p = result.problem
+        grid = np.full(p.grid.n_cells, np.nan)
+        grid[p.grid_cells.numpy()] = np.asarray(field) / 1e7
+        g = grid.reshape(p.grid.shape)
+        return g[:, g.shape[1] // 2, :].T  # (z, x) for imshow
+
+    first = results[0][1]
+    panels = [("ground truth", front(first, first.problem.E_true.numpy()))] + [
+        (
+            f"{name} ({r.problem.regularization.upper()}): {r.n_regions} regions,\n"
+            f"ε_u = {100 * r.eps_u_max:.2g} %",
+            front(r, r.E.cpu().numpy()),
+        )
+        for name, r in results
+    ]
+    fig, axes = plt.subplots(
+        1, len(panels), figsize=(3.2 * len(panels), 5), constrained_layout=True, squeeze=False
+    )
+    for ax, (title, img) in zip(axes[0], panels, strict=True):
+        im = ax.imshow(img, origin="lower", cmap="viridis", vmin=0, vmax=10)
+        ax.set_title(title, fontsize=9)
+        ax.set_axis_off()
+    fig.colorbar(im, ax=axes[0].tolist(), shrink=0.8, label="E (1e7 Pa), middle slice")
+    fig.savefig(path, dpi=110)
+    print(f"wrote {path}")
 
 
 if __name__ == "__main__":

@@ -262,10 +262,10 @@ def _projection_problem(n=20, seed=0):
     return t, V, torch.clamp(t - 0.5 * (lo + hi), 0, 1)
 
 
-def _run_gcmma(kind, t, V, steps=25):
-    """``steps`` steps of GCMMA (``kind="gcmma"``), GCMMA with explicit raa_memory=0 and no
-    objective closure (``"plain"``) or with the objective closure and raa memory (``"lazy"``);
-    returns x and the closure calls."""
+def _run_gcmma(kind, t, V, steps=25, resume_at=None):
+    """``steps`` steps of GCMMA (``kind="gcmma"``), with the objective closure (``"lazy"``),
+    with raa_memory=0.1 (``"memory"``) or both (``"both"``); returns x and the closure calls.
+    ``resume_at``: after that many steps, continue in a new optimizer from ``state_dict()``."""
     from torchfem.optim import GCMMA
 
     x = torch.full_like(t, 0.5).requires_grad_(True)
@@ -278,12 +278,18 @@ def _run_gcmma(kind, t, V, steps=25):
         calls["closure"] += 1
         return objective(), x.sum() / V - 1
 
-    if kind == "gcmma":
-        opt = GCMMA([x], lower=0.0, upper=1.0, move=0.5)
-    else:
-        opt = GCMMA([x], lower=0.0, upper=1.0, move=0.5, raa_memory=0.1 * (kind == "lazy"))
-    for _ in range(steps):
-        opt.step(closure, **({"objective": objective} if kind == "lazy" else {}))
+    def make():
+        memory = 0.1 if kind in ("memory", "both") else 0.0
+        return GCMMA([x], lower=0.0, upper=1.0, move=0.5, raa_memory=memory)
+
+    lazy = {"objective": objective} if kind in ("lazy", "both") else {}
+    opt = make()
+    for k in range(steps):
+        if k == resume_at:
+            state = opt.state_dict()
+            opt = make()
+            opt.load_state_dict(state)
+        opt.step(closure, **lazy)
         # the accepted point of every step is conservative for the objective and constraint
         assert opt.last["conservative"]
     return x.detach(), calls["closure"]
@@ -291,14 +297,21 @@ def _run_gcmma(kind, t, V, steps=25):
 
 def test_lazy_gcmma_reaches_the_closed_form_optimum():
     t, V, x_star = _projection_problem()
-    runs = {kind: _run_gcmma(kind, t, V) for kind in ("gcmma", "plain", "lazy")}
+    runs = {kind: _run_gcmma(kind, t, V) for kind in ("gcmma", "lazy", "memory", "both")}
     for x, _ in runs.values():
         torch.testing.assert_close(x, x_star, atol=1e-5, rtol=0)
-    # without the objective closure and memory: exactly GCMMA's iterates and evaluations
-    assert torch.equal(runs["gcmma"][0], runs["plain"][0])
-    assert runs["gcmma"][1] == runs["plain"][1]
-    # with it, fewer constraint evaluations (measured: 50 against 59)
+    # the objective checked first: fewer constraint evaluations (measured: 50 against 59)
     assert runs["lazy"][1] < runs["gcmma"][1]
+    assert runs["both"][1] < runs["memory"][1]
+
+
+def test_gcmma_resumes_exactly_from_its_state_dict():
+    # the state (asymptotes, previous iterates, the multipliers that start the next dual
+    # iteration) is all a run needs: resuming after 10 steps gives the same iterates
+    t, V, _ = _projection_problem()
+    x_ref, calls_ref = _run_gcmma("lazy", t, V)
+    x_res, calls_res = _run_gcmma("lazy", t, V, resume_at=10)
+    assert torch.equal(x_ref, x_res) and calls_ref == calls_res
 
 
 def test_lazy_gcmma_validates_raa_memory():

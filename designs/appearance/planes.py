@@ -404,6 +404,15 @@ def run_planes(
         g_c = _surrogate(C / scale - 1, None if gC is None else gC / scale, xd)
         return _surrogate(A, gA, xd), [g_c, *model.volume_constraints(model.full(xd))]
 
+    def objective():
+        """The energy alone, no gradient: GCMMA checks candidates against it before paying
+        the FE solve of the constraint (as in the 2D solver)."""
+        t = time.perf_counter()
+        with torch.no_grad():
+            A = planes_energy(model, model.full(xd), state["counts"], s.r, s.eps)
+        clock["appearance_s"] += time.perf_counter() - t
+        return A / state["total"]
+
     it = 0
     cap, extra = s.iterations[0], s.feasibility_iterations
     while True:
@@ -424,7 +433,7 @@ def run_planes(
         state["counts"] = counts
         state["total"] = float(sum(nt.sum() for _, nt in counts))
         clock["matching_s"] += time.perf_counter() - t
-        opt.step(closure)
+        opt.step(closure, objective=objective)
         it += 1
         A_val = float(state["A"]) * state["total"]
         ratio = float(torch.linalg.vector_norm(state["gA"])) * state["total"] / max(A_val, 1e-300)

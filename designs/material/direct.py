@@ -106,7 +106,7 @@ class PardisoFactor:
     the core's :class:`~torchfem.linalg.PardisoCholesky` on its upper-triangle structure, so the
     symbolic analysis runs once and every new matrix is one numeric factorization (single-
     threaded with minimum-degree ordering below :data:`torchfem.linalg.pardiso.SERIAL_BELOW`
-    unknowns, where PARDISO's threads wait longer than they compute).
+    unknowns, where PARDISO's threads wait longer than they compute; nested dissection above).
     """
 
     def __init__(self, K: LinearStiffness):

@@ -152,7 +152,8 @@ def _pardiso(pattern, values, **context):
     it once."""
     from .pardiso import pooled
 
-    lease = pooled(pattern, values)
+    # factorize() has checked the values for NaN/inf (6.5M entries at 640x320: 3-5 ms a check)
+    lease = pooled(pattern, values, check=False)
     return Solver(lease.solve, "pardiso")  # the bound method keeps the lease
 
 

@@ -266,17 +266,18 @@ class PardisoCholesky:
         self.timings["analysis"] += time.perf_counter() - t0
         self.analysed = True
 
-    def factor(self, values) -> None:
+    def factor(self, values, *, check: bool = True) -> None:
         """Numeric factorization (phase 22) of the matrix with these values: (nnz,) on the
         upper-triangle structure, or on the full pattern for :meth:`from_pattern`. numpy or
-        torch; copied, so the caller may change them afterwards."""
+        torch; copied, so the caller may change them afterwards. ``check=False`` skips the
+        NaN/inf check for callers that made it already."""
         if isinstance(values, torch.Tensor):
             values = values.detach().cpu().numpy()
         values = np.asarray(values, dtype=np.float64)
         expected = getattr(self, "_full_nnz", self.nnz)
         if values.shape != (expected,):
             raise TorchFEMError(f"expected ({expected},) matrix values, got {values.shape}")
-        if not np.isfinite(values).all():
+        if check and not np.isfinite(values).all():
             raise TorchFEMError("matrix has NaN or inf entries: check the design parameters")
         slots = getattr(self, "_slots", None)
         values = np.ascontiguousarray(values[slots] if slots is not None else values)
@@ -329,14 +330,15 @@ class _Lease:
         return self.chol.solve(b)
 
 
-def pooled(pattern, values, **options) -> _Lease:
+def pooled(pattern, values, *, check: bool = True, **options) -> _Lease:
     """A factorization of the matrix (pattern, values) whose solver reuses the symbolic analysis
     of an earlier, released solver on the same pattern. Keep the returned object as long as its
-    ``solve`` is needed (e.g. until the backward pass); dropping it returns the solver."""
+    ``solve`` is needed (e.g. until the backward pass); dropping it returns the solver.
+    ``check=False`` skips the NaN/inf check of the values (see :meth:`PardisoCholesky.factor`)."""
     with _POOL_LOCK:
         pool = _POOLS.setdefault(pattern, [])
         chol = pool.pop() if pool else None
     if chol is None:
         chol = PardisoCholesky.from_pattern(pattern, **options)
-    chol.factor(values)
+    chol.factor(values, check=check)
     return _Lease(chol, pool)

@@ -161,20 +161,23 @@ def match_counts(exemplar_patches_: torch.Tensor, rows: torch.Tensor, shape, del
     N = 2 * delta + 1
     a, b = shape
     dtype = torch.float32 if not exemplar_patches_.is_floating_point() else exemplar_patches_.dtype
-    # the neighbourhood asked by each cell c, offsets first: (N, N, a, b)
-    z = exemplar_patches_[rows].T.contiguous().reshape(N, N, a, b)
     # what fold does (value of cell c at offset o lands on c + o), as N² shifted adds on the
-    # padded grid: 3x faster than fold at 352x176 (bytes gathered, no im2col buffer)
-    padded = torch.zeros((a + 2 * delta, b + 2 * delta), dtype=dtype, device=z.device)
-    for i in range(N):
-        for j in range(N):
-            padded[i : i + a, j : j + b] += z[i, j]
+    # padded grid, each of one offset's values gathered for all cells from the offset-major
+    # patches: 3x faster than fold at 352x176 and 1.5x faster again at 640x320 than gathering
+    # whole rows and transposing them (bytes gathered, no im2col buffer)
+    by_offset = exemplar_patches_.T.contiguous()  # (N², n_centers)
+    padded = torch.zeros((a + 2 * delta, b + 2 * delta), dtype=dtype, device=rows.device)
+    z = torch.empty(a * b, dtype=by_offset.dtype, device=rows.device)
+    for k in range(N * N):
+        i, j = divmod(k, N)
+        torch.index_select(by_offset[k], 0, rows, out=z)
+        padded[i : i + a, j : j + b] += z.view(a, b)
     n1 = padded[delta : delta + a, delta : delta + b]
     # cells within δ along each axis, inside the grid: n_terms is their outer product
     per_axis = [
         (torch.clamp(i, max=delta) + torch.clamp(n - 1 - i, max=delta) + 1).to(dtype)
         for n in (a, b)
-        for i in [torch.arange(n, device=z.device)]
+        for i in [torch.arange(n, device=rows.device)]
     ]
     return n1, per_axis[0][:, None] * per_axis[1][None, :]
 

@@ -102,8 +102,15 @@ def occurrence_map(index: ExemplarIndex, matches: torch.Tensor) -> torch.Tensor:
     """
     n = index.centers_shape[0] * index.centers_shape[1]
     hist = torch.bincount(index.rows(matches), minlength=n).to(index.dtype)
-    kernel = torch.ones((1, 1, index.N, index.N), dtype=index.dtype, device=index.device)
-    return F.conv_transpose2d(hist.reshape(1, 1, *index.centers_shape), kernel)[0, 0]
+    # the transposed convolution with an N×N box of ones, as two running sums over the
+    # zero-padded histogram (exact: integer counts far below 2^24; 640x320 cells, 240² exemplar:
+    # 48 ms -> 7 ms with the histogram)
+    N = index.N
+    out = F.pad(hist.reshape(index.centers_shape), (N - 1, N - 1, N - 1, N - 1))
+    for dim in (0, 1):
+        c = F.pad(out.cumsum(dim), (0, 0, 1, 0) if dim == 0 else (1, 0))
+        out = c.narrow(dim, N, c.shape[dim] - N) - c.narrow(dim, 0, c.shape[dim] - N)
+    return out
 
 
 def _occurrence_penalty(index, occurrence, n_cells, lambda_occ):

@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import numpy as np
 import torch
+from scipy import ndimage
 
 from torchfem import Grid, Mesh
 from torchfem.errors import TorchFEMError
@@ -81,6 +82,9 @@ def bar_problem(
 
 
 FIGURE_MODULI = (3e7, 1e7, 5e7)  # Pa, top to bottom (the paper's Fig. 3)
+# below 18 cells some heights voxelize into separate pieces (8, 10, 12–14, 16, 17); from 18 to
+# 120 every height gives one face-connected figure
+MIN_FIGURE_HEIGHT = 18
 
 
 def figure_mask(height: int) -> np.ndarray:
@@ -114,6 +118,13 @@ def figure_problem(
     the feet; a 5 N push backwards (+y) on the forehead's front vertices, which are observed;
     ``extra_sets`` adds 1 → the front vertices at chest height, 2 → and at knee height."""
     mask = figure_mask(height)
+    _, pieces = ndimage.label(mask)  # face-connected parts of the voxelized figure
+    if pieces != 1:
+        raise TorchFEMError(
+            f"figure_problem(height={height}): at this resolution the figure is "
+            f"{'empty' if pieces == 0 else f'{pieces} separate pieces'} (arms and neck thinner "
+            f"than a cell); use a height of at least {MIN_FIGURE_HEIGHT} cells"
+        )
     grid = Grid(mask.shape, cell_size=0.01)
     keep = torch.as_tensor(np.flatnonzero(mask.reshape(-1)))
     cells = grid.cells[keep]

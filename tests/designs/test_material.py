@@ -584,3 +584,13 @@ def test_example_runs_small(tmp_path):
     assert "L0: eps_u" in proc.stdout and "mu/r_p = 1:" in proc.stdout
     assert (tmp_path / "material_l0_vs_l2.png").stat().st_size > 10_000
     assert (tmp_path / "material_tradeoff.png").exists()
+
+
+def test_figure_problem_rejects_heights_that_fall_apart():
+    # at 16 cells the arms separate from the torso: a clear error instead of PARDISO's
+    # under-constrained message from the first solve
+    with pytest.raises(TorchFEMError, match="2 separate pieces.*at least 18"):
+        figure_problem(16)
+    with pytest.raises(TorchFEMError, match="empty"):
+        figure_problem(8)
+    assert figure_problem(18).mesh.n_cells > 0

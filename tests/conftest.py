@@ -14,3 +14,14 @@ def _float64_and_seed():
     torch.manual_seed(0)
     yield
     torch.set_default_dtype(old)
+
+
+@pytest.fixture
+def one_thread():
+    """One intra-op thread for modules of small dense kernels (``pytestmark =
+    pytest.mark.usefixtures("one_thread")``): as fast on an idle machine and several times faster
+    on a loaded one, where thread hand-offs dominate tiny tensor ops."""
+    old = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(old)

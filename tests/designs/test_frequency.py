@@ -14,13 +14,7 @@ from torchfem.materials import Isotropic
 ALU = Isotropic(69e9, 0.33, 2700.0)
 
 
-@pytest.fixture(autouse=True)
-def _one_thread():
-    """Small dense kernels: one thread avoids oversubscription on a shared machine."""
-    n = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(n)
+pytestmark = pytest.mark.usefixtures("one_thread")
 
 
 def test_uniform_bar_matches_beam_theory():

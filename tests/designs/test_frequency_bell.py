@@ -10,12 +10,7 @@ from torchfem.errors import TorchFEMError
 SMALL = dict(n_around=12, n_profile=5, n_harmonics=8, extra_modes=2)
 
 
-@pytest.fixture(autouse=True)
-def _one_thread():
-    n = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(n)
+pytestmark = pytest.mark.usefixtures("one_thread")
 
 
 def test_bell_solid_is_the_shell_between_the_surfaces():

@@ -15,12 +15,7 @@ from torchfem.materials import Isotropic
 ALU = Isotropic(69e9, 0.33, 2700.0)
 
 
-@pytest.fixture(autouse=True)
-def _one_thread():
-    n = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(n)
+pytestmark = pytest.mark.usefixtures("one_thread")
 
 
 def test_mean_value_coordinates_partition_and_linear_precision():

@@ -4,19 +4,12 @@ import json
 
 import numpy as np
 import pytest
-import torch
 import trimesh
 from scipy.io import wavfile
 
 from cli.main import main
 
-
-@pytest.fixture(autouse=True)
-def _one_thread():
-    n = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(n)
+pytestmark = pytest.mark.usefixtures("one_thread")
 
 
 def test_run_frequency_bar_json(tmp_path, capsys):

@@ -4,7 +4,6 @@ import json
 
 import numpy as np
 import pytest
-import torch
 import trimesh
 from scipy.io import wavfile
 
@@ -13,12 +12,7 @@ from cli.main import main
 SMALL = ["--around", "12", "--rings", "5", "--harmonics", "8"]
 
 
-@pytest.fixture(autouse=True)
-def _one_thread():
-    n = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(n)
+pytestmark = pytest.mark.usefixtures("one_thread")
 
 
 def test_run_frequency_bell_json(tmp_path, capsys):

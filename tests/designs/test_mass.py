@@ -16,13 +16,7 @@ from designs.mass import (
 )
 from torchfem.errors import TorchFEMError
 
-
-@pytest.fixture(autouse=True)
-def _one_thread():
-    n = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(n)
+pytestmark = pytest.mark.usefixtures("one_thread")
 
 
 def test_hollow_mass_properties_match_trimesh():

@@ -22,14 +22,7 @@ from torchfem.modal import (
 E, NU, RHO = 1000.0, 0.3, 1.0
 
 
-@pytest.fixture(autouse=True, scope="module")
-def _one_thread():
-    """These problems have ~100–10k dofs: one intra-op thread is as fast on an idle machine and
-    several times faster on a loaded one (thread hand-offs dominate tiny tensor ops)."""
-    old = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(old)
+pytestmark = pytest.mark.usefixtures("one_thread")
 
 
 def beam(L, shape, clamped=True, E=E, nu=NU, rho=RHO):

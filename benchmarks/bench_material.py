@@ -29,7 +29,14 @@ import torch
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from designs.material import Settings, bar_problem, direct, figure_problem, run  # noqa: E402
+from designs.material import (  # noqa: E402
+    Settings,
+    bar_problem,
+    direct,
+    figure_problem,
+    middle_slice,
+    run,
+)
 
 PAPER = {  # eps_u, time_s
     "bar0": (0.0248, 1049.0),
@@ -195,19 +202,12 @@ def plot_slices(results, path) -> None:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    def front(result, field):
-        p = result.problem
-        grid = np.full(p.grid.n_cells, np.nan)
-        grid[p.grid_cells.numpy()] = np.asarray(field) / 1e7
-        g = grid.reshape(p.grid.shape)
-        return g[:, g.shape[1] // 2, :].T  # (z, x) for imshow
-
-    first = results[0][1]
-    panels = [("ground truth", front(first, first.problem.E_true.numpy()))] + [
+    first = results[0][1].problem
+    panels = [("ground truth", middle_slice(first, first.E_true.numpy() / 1e7))] + [
         (
             f"{name} ({r.problem.regularization.upper()}): {r.n_regions} regions,\n"
             f"ε_u = {100 * r.eps_u_max:.2g} %",
-            front(r, r.E.cpu().numpy()),
+            middle_slice(r.problem, r.E.cpu().numpy() / 1e7),
         )
         for name, r in results
     ]

@@ -8,7 +8,7 @@ from .adjacency import distinct_values, face_adjacency, regions
 from .fidelity import Fidelity
 from .metrics import Quantization, displacement_errors, modulus_error, quantize
 from .optimize import Result, Settings, hard_threshold, run
-from .output import write_result
+from .output import middle_slice, write_result
 from .problem import LoadCase, Problem, load_problem, problem_from_dict
 from .problems import bar_ground_truth, bar_problem, figure_mask, figure_problem
 
@@ -28,6 +28,7 @@ __all__ = [
     "figure_problem",
     "hard_threshold",
     "load_problem",
+    "middle_slice",
     "modulus_error",
     "problem_from_dict",
     "quantize",

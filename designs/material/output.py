@@ -8,6 +8,8 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from torchfem.errors import TorchFEMError
+
 from ..result import Result as DesignResult
 from ..result import write_result as _write_dir
 from .optimize import Result, settings_dict
@@ -33,6 +35,17 @@ def _grid_form(result: Result):
     nodes = p.mesh.nodes.cpu().numpy()
     lo, hi = nodes.min(0), nodes.max(0)
     return np.ones((1, 1, 1)), tuple(np.maximum(hi - lo, 1e-12)), tuple(lo), None
+
+
+def middle_slice(problem, field) -> np.ndarray:
+    """A per-cell field (n_cells,) on the middle y-slice of the problem's grid, NaN outside the
+    mesh, as (z, x) for ``imshow(..., origin="lower")``."""
+    if problem.grid is None or problem.grid_cells is None:
+        raise TorchFEMError("middle_slice needs a problem cut from a grid (problem.grid)")
+    values = np.full(problem.grid.n_cells, np.nan)
+    values[problem.grid_cells.cpu().numpy()] = np.asarray(field, dtype=float)
+    g = values.reshape(problem.grid.shape)
+    return g[:, g.shape[1] // 2, :].T
 
 
 def design_result(result: Result) -> DesignResult:

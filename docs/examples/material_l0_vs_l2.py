@@ -19,10 +19,9 @@ import matplotlib
 
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt
-import numpy as np
 import torch
 
-from designs.material import Settings, figure_problem, run
+from designs.material import Settings, figure_problem, middle_slice, run
 
 warnings.simplefilter("ignore", UserWarning)
 torch.set_default_dtype(torch.float64)
@@ -50,15 +49,6 @@ for name, r in (("L0", l0), ("L2", l2)):
     )
 
 
-def front_view(result, field):
-    """The per-cell field on the middle y-slice of the figure's grid (NaN outside)."""
-    p = result.problem
-    grid = np.full(p.grid.n_cells, np.nan)
-    grid[p.grid_cells.numpy()] = field
-    g = grid.reshape(p.grid.shape)
-    return g[:, g.shape[1] // 2, :].T  # (z, x) for imshow
-
-
 fields = [
     ("ground truth", l0.problem.E_true.numpy()),
     (f"L0: {l0.n_regions} regions, ε_u = {l0.eps_u_max:.2%}", l0.E.numpy()),
@@ -66,7 +56,8 @@ fields = [
 ]
 fig, axes = plt.subplots(1, 3, figsize=(10, 5), constrained_layout=True)
 for ax, (title, E) in zip(axes, fields, strict=True):
-    im = ax.imshow(front_view(l0, E / 1e7), origin="lower", cmap="viridis", vmin=0, vmax=10)
+    slice_ = middle_slice(l0.problem, E / 1e7)
+    im = ax.imshow(slice_, origin="lower", cmap="viridis", vmin=0, vmax=10)
     ax.set_title(title, fontsize=10)
     ax.set_axis_off()
 fig.colorbar(im, ax=axes, shrink=0.8, label="E (1e7 Pa), middle slice")

@@ -385,14 +385,13 @@ def run_planes(
     opt = GCMMA([xd], lower=0.0, upper=1.0, move=s.move, max_inner=s.max_inner)
     state = {}
 
+    def energy(x):
+        """The GCMMA objective: both planks' energy per term."""
+        return planes_energy(model, model.full(x), state["counts"], s.r, s.eps) / state["total"]
+
     def closure():
         t = time.perf_counter()
-        A, gA = _value_and_grad(
-            lambda x: (
-                planes_energy(model, model.full(x), state["counts"], s.r, s.eps) / state["total"]
-            ),
-            xd,
-        )
+        A, gA = _value_and_grad(energy, xd)
         clock["appearance_s"] += time.perf_counter() - t
         t = time.perf_counter()
         filtered = s.filter == "sensitivity"
@@ -409,9 +408,9 @@ def run_planes(
         the FE solve of the constraint (as in the 2D solver)."""
         t = time.perf_counter()
         with torch.no_grad():
-            A = planes_energy(model, model.full(xd), state["counts"], s.r, s.eps)
+            A = energy(xd)
         clock["appearance_s"] += time.perf_counter() - t
-        return A / state["total"]
+        return A
 
     it = 0
     cap, extra = s.iterations[0], s.feasibility_iterations

@@ -83,9 +83,16 @@ def extrude_manifold(cut: CutPaths, thickness_mm: float):
     """The plate of ``cut`` as a :class:`manifold3d.Manifold` (z from 0 to the thickness)."""
     import manifold3d
     import numpy as np
+    from shapely.geometry.polygon import orient
 
-    rings = [np.asarray(r)[:-1] for r in cut.rings]
-    section = manifold3d.CrossSection(rings, manifold3d.FillRule.EvenOdd)
+    # CrossSection fills by the positive winding rule (the only rule manifold3d 4 has), so
+    # outlines run counter-clockwise and holes clockwise
+    rings = []
+    for polygon in cut.polygons.geoms:
+        polygon = orient(polygon, sign=1.0)
+        rings.append(np.asarray(polygon.exterior.coords)[:-1])
+        rings.extend(np.asarray(r.coords)[:-1] for r in polygon.interiors)
+    section = manifold3d.CrossSection(rings)
     return manifold3d.Manifold.extrude(section, float(thickness_mm))
 
 

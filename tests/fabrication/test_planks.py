@@ -22,6 +22,9 @@ def test_slotted_planks_interlock_without_interference(clearance):
     top, bottom = _planks()
     ta, tb = 3.0, 4.0
     a, b = assemble_crossing(top, bottom, 30.0, 25.0, ta, tb)
+    # the extruded plates keep their holes (the window beside the post)
+    assert a.volume() == pytest.approx(top.area_mm2 * ta, rel=1e-9)
+    assert b.volume() == pytest.approx(bottom.area_mm2 * tb, rel=1e-9)
     # unslotted, they overlap in a ta x tb x height block
     assert (a ^ b).volume() == pytest.approx(ta * tb * 36.0, rel=1e-9)
     top2, bottom2, info = cross_lap_slots(top, bottom, 30.0, 25.0, ta, tb, clearance)

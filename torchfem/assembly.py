@@ -54,24 +54,30 @@ class Assembler:
         out = src.new_zeros(self.pattern.nnz)
         return out.index_add(0, self._slot, src)
 
-    def scaled_values(self, Ke0: torch.Tensor, scale: torch.Tensor) -> torch.Tensor:
+    def scaled_values(
+        self, Ke0: torch.Tensor, scale: torch.Tensor, *, scale_map: str = "auto"
+    ) -> torch.Tensor:
         """CSR values (nnz,) of ``Σ_e scale_e Ke0`` for one element matrix ``Ke0`` (kd, kd)
         shared by every cell (a :class:`~torchfem.Grid`), differentiable in ``scale`` (n_cells,).
 
-        The values are linear in ``scale``: from the second call with the same ``Ke0`` they come
-        from a sparse map (nnz, n_cells) built once, one sparse mat-vec instead of expanding and
-        scattering n_cells·kd² entries (352×176 quads: 0.10 → 0.02 CPU s; the map costs about
-        0.9 s to build, so a one-off solve keeps the scatter).
+        The values are linear in ``scale``, so they can come from a sparse map (nnz, n_cells)
+        built once: one sparse mat-vec instead of expanding and scattering n_cells·kd² entries.
+        The map costs several scatters to build. ``scale_map`` says when to build it:
+        ``"auto"`` from the second call with the same ``Ke0`` (a one-off solve keeps the
+        scatter), ``"always"`` from the first (a design loop: every iteration then sums in the
+        same order, so a resumed run repeats an uninterrupted one exactly), ``"never"``.
         """
+        if scale_map not in ("auto", "always", "never"):
+            raise ValueError(f"scale_map must be 'auto', 'always' or 'never', not {scale_map!r}")
         n, kd = scale.shape[0], Ke0.shape[-1]
         entries = n * kd * kd if self._all_kept else int(self._keep.sum())
-        if Ke0.requires_grad or entries > self.SCALE_MAP_ENTRIES:
+        if Ke0.requires_grad or entries > self.SCALE_MAP_ENTRIES or scale_map == "never":
             return self.values(Ke0.expand(n, kd, kd) * scale[:, None, None])
         if self._shared is None or self._shared[0] is not Ke0:
             self._shared = (Ke0, None, 0)
         Ke0_, fmap, calls = self._shared
         if fmap is None:
-            if calls == 0:  # first call: a one-off solve does not pay for the map
+            if calls == 0 and scale_map == "auto":  # a one-off solve does not pay for the map
                 self._shared = (Ke0, None, 1)
                 return self.values(Ke0.expand(n, kd, kd) * scale[:, None, None])
             fmap = self._scale_map(Ke0, n)
@@ -85,10 +91,9 @@ class Assembler:
         if not self._all_kept:
             cell, weight = cell[self._keep], weight[self._keep]
         # CSR straight from the slots: a cell's entries land in distinct slots, so sorting them
-        # by slot (stable: cells ascending within a row) is the whole build (352x176: 0.62 s ->
-        # 0.40 s against a COO coalesce)
+        # by slot (stable: cells ascending within a row) is the whole build
         slot = self._slot
-        order = torch.argsort(slot, stable=True)  # on int32 slots: 1.6x faster than int64
+        order = torch.argsort(slot, stable=True)  # int32 slots sort faster than int64
         nnz = self.pattern.nnz
         crow = torch.zeros(nnz + 1, dtype=torch.long, device=Ke0.device)
         crow[1:] = torch.cumsum(torch.bincount(slot, minlength=nnz), 0)

@@ -63,6 +63,9 @@ class Elasticity:
         #: options for iterative backends (``rtol``, ``max_iter``; multigrid also ``precision``,
         #: ``coarse_size``, ``degree``), see :class:`torchfem.linalg.multigrid.GridMultigrid`
         self.solver_options: dict = {}
+        #: when a Grid's stiffness values come from the linear scale map (see
+        #: :meth:`~torchfem.assembly.Assembler.scaled_values`): design loops set ``"always"``
+        self.scale_map = "auto"
         self.fixed = torch.zeros(mesh.n_dofs, dtype=torch.bool, device=mesh.device)
         self._forces: dict[int, torch.Tensor] = {}
 
@@ -254,7 +257,9 @@ class Elasticity:
         asm = self.assembler
         Ke = None
         if scale is not None and self._shared_matrix(C, nodes):
-            values = asm.scaled_values(self._reference_stiffness, self._check_scale(scale))
+            values = asm.scaled_values(
+                self._reference_stiffness, self._check_scale(scale), scale_map=self.scale_map
+            )
         else:
             Ke = self.element_stiffness(scale, C=C, nodes=nodes)
             values = asm.values(Ke)

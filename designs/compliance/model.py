@@ -101,6 +101,7 @@ class ComplianceModel:
         self.problem = p = problem
         self.grid = grid = Grid(p.shape, cell_size=p.cell_size, dtype=dtype, device=device)
         self.elasticity = el = Elasticity(grid, Isotropic(E=1.0, nu=p.nu), backend=backend)
+        el.scale_map = "always"  # every iteration assembles alike, so a resume is exact
         self.load_nodes = torch.zeros(grid.n_nodes, dtype=torch.bool, device=grid.device)
         for s in p.supports:
             sel = _nodes(s, grid, "supports")

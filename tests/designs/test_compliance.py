@@ -215,10 +215,10 @@ def test_checkpoint_and_resume(tmp_path, optimizer):
     assert first.summary["iterations"] == 4 and (out / "checkpoint.pt").is_file()
     resumed = run(p, out=out, progress=False, max_iter=8, checkpoint_every=2, resume=True)
     assert resumed.summary["iterations"] == 8
-    np.testing.assert_allclose(
-        resumed.history["compliance"], straight.history["compliance"], rtol=1e-12
-    )
-    np.testing.assert_allclose(resumed.density, straight.density, atol=1e-12)
+    # same process, same thread count, and every iteration assembles K through the same scale
+    # map (``scale_map = "always"``): the resumed run repeats the straight one bit for bit
+    np.testing.assert_array_equal(resumed.history["compliance"], straight.history["compliance"])
+    np.testing.assert_array_equal(resumed.density, straight.density)
     with pytest.raises(TorchFEMError, match="different problem"):
         run(mbb(24, 8, volfrac=0.3), out=out, progress=False, resume=True)
 

@@ -44,19 +44,20 @@ def test_small_cantilever_matches_top3d():
 
 @pytest.mark.slow
 def test_top3d_cantilever_60x20x4():
-    """Measured (200 iterations each): the port stops at its 200-iteration cap with SuperLU
-    (c = 2416.754) and with PARDISO (c = 2416.690); ours runs to the cap with SuperLU
-    (c = 2416.719) and stops at 199 with PARDISO (c = 2416.748, change 0.00989 against the port's
-    0.01023). The histories agree to 2e-11 over the first 40 iterations; from iteration ~45 the
-    oscillating phase amplifies round-off, and the port against itself (SuperLU vs PARDISO)
-    deviates by 1.8e-4, ours against it by 7.5e-4 (an earlier PARDISO run of ours stopped at
-    198). So the iteration count is fixed only to within that round-off spread (±2), and the
-    compliance to 4 significant digits."""
+    """The first 40 iterations agree to round-off (1.1e-11 relative measured). From iteration ~45
+    the oscillating late phase amplifies round-off, so where it stops, and at which compliance,
+    follows the BLAS/MKL release and the assembly's summation order. Measured (ours / the port,
+    both PARDISO): 199 / 200 iterations with MKL 2025; 156 / 134 and 200 / 134 with MKL 2026.2,
+    final compliances 2412.3-2418.1 (0.25 % apart). So the test holds what does not depend on
+    round-off: the early history, the whole history to 1 % (0.38 % measured), the final
+    compliance to 0.5 % and the same thresholded design (0.7-1 % of cells differ, measured)."""
     ours = run(cantilever(60, 20, 4), progress=False, plot=False)
     x3d, ref = top3d(60, 20, 4, 0.3, 3.0, 1.5, solve=pypardiso.spsolve)
-    assert abs(ours.summary["iterations"] - len(ref["compliance"])) <= 2
-    c, c_ref = ours.summary["compliance"], ref["compliance"][-1]
-    assert f"{c:.4g}" == f"{c_ref:.4g}"
-    k = min(len(ref["compliance"]), ours.summary["iterations"])
-    np.testing.assert_allclose(ours.history["compliance"][:40], ref["compliance"][:40], rtol=1e-9)
-    np.testing.assert_allclose(ours.history["compliance"][:k], ref["compliance"][:k], rtol=1e-3)
+    history, ref_history = ours.history["compliance"], ref["compliance"]
+    np.testing.assert_allclose(history[:40], ref_history[:40], rtol=1e-9)
+    k = min(len(history), len(ref_history))
+    np.testing.assert_allclose(history[:k], ref_history[:k], rtol=1e-2)
+    assert ours.summary["compliance"] == pytest.approx(ref_history[-1], rel=5e-3)
+    ours_x = as_top3d_layout(ours.density)
+    assert np.mean((ours_x > 0.5) != (x3d > 0.5)) <= 0.03
+    assert np.mean(np.abs(ours_x - x3d)) <= 0.03

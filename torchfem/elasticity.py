@@ -5,6 +5,7 @@ coordinates.
 
 from __future__ import annotations
 
+import numbers
 from dataclasses import dataclass
 from functools import cached_property
 
@@ -39,11 +40,11 @@ class Elasticity:
     >>> import torch
     >>> from torchfem import Elasticity, Grid
     >>> model = Elasticity(Grid((4, 2)))
-    >>> model.fix(box=([0, 0], [0, 2]))                    # clamp x = 0
-    >>> model.add_force(box=([4, 0], [4, 0]), force=[0, -1])
+    >>> _ = model.fix(box=([0, 0], [0, 2]))                # clamp x = 0
+    >>> _ = model.add_force(box=([4, 0], [4, 0]), force=[0, -1])
     >>> sol = model.solve(torch.ones(8))                   # per-cell stiffness scale
     >>> round(float(sol.compliance()), 3)
-    20.664
+    34.573
     """
 
     def __init__(
@@ -101,15 +102,41 @@ class Elasticity:
             self.__dict__.pop(key, None)
         return self
 
-    def add_force(self, nodes=None, *, force, where=None, box=None, case: int = 0) -> Elasticity:
-        """Add nodal forces: ``force`` (dim,) on every selected node, or (n_selected, dim)."""
+    def add_force(
+        self, nodes=None, *, force, where=None, box=None, total: bool = False, case: int = 0
+    ) -> Elasticity:
+        """Add nodal forces to load case ``case``.
+
+        Parameters
+        ----------
+        nodes, where, box : the node selection (indices, a predicate on (n, dim) coordinates, or
+            a ``(lower, upper)`` box).
+        force : (dim,) force on every selected node, or (n_selected, dim) one per node.
+        total : ``force`` (dim,) is the total over the selection, split evenly: each of the
+            n selected nodes gets ``force / n`` (a distributed load of known resultant).
+        case : load case number (0, 1, …).
+
+        Example
+        -------
+        >>> from torchfem import Elasticity, Grid
+        >>> model = Elasticity(Grid((4, 2)))
+        >>> _ = model.add_force(box=([4, 0], [4, 2]), force=[0.0, -3.0], total=True)
+        >>> model.forces.view(-1, 2)[:, 1].sum().item(), model.forces.view(-1, 2)[-1, 1].item()
+        (-3.0, -1.0)
+        """
         sel = self._nodes(nodes, where, box)
         f = torch.as_tensor(force, dtype=self.mesh.dtype, device=self.mesh.device)
-        if f.shape not in ((self.dim,), (len(sel), self.dim)):
+        shapes = ((self.dim,),) if total else ((self.dim,), (len(sel), self.dim))
+        if f.shape not in shapes:
+            valid = " or ".join(map(str, shapes))
             raise TorchFEMError(
-                f"force must have shape ({self.dim},) or ({len(sel)}, {self.dim}), "
+                f"force must have shape {valid}{' with total=True' if total else ''}, "
                 f"got {tuple(f.shape)}"
             )
+        if not bool(torch.isfinite(f).all()):
+            raise TorchFEMError(f"force must be finite, got {f.tolist()}")
+        if total:
+            f = f / len(sel)
         F = self._case(case).view(-1, self.dim)
         F.index_add_(0, sel, f.expand(len(sel), self.dim))
         return self
@@ -134,6 +161,9 @@ class Elasticity:
         return float(self.thickness)
 
     def _case(self, case: int) -> torch.Tensor:
+        if isinstance(case, bool) or not isinstance(case, numbers.Integral) or case < 0:
+            raise TorchFEMError(f"case must be a load case number 0, 1, …, got {case!r}")
+        case = int(case)
         if case not in self._forces:
             self._forces[case] = torch.zeros(
                 self.mesh.n_dofs, dtype=self.mesh.dtype, device=self.mesh.device

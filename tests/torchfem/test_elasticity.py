@@ -161,3 +161,35 @@ def test_scaled_values_map_matches_scatter_and_gradcheck(shape):
     x = s.clone().requires_grad_(True)
     assert torch.autograd.gradcheck(lambda t: asm.scaled_values(K0, t), (x,))
     assert torch.autograd.gradcheck(lambda t: fe.solve(t).compliance(), (x,))
+
+
+def test_add_force_total_splits_the_resultant_evenly():
+    grid = Grid((4, 3))
+    model = Elasticity(grid)
+    edge = grid.select_nodes(box=([4, 0], [4, 3]))
+    model.add_force(box=([4, 0], [4, 3]), force=[2.0, -6.0], total=True)
+    F = model.forces.view(-1, 2)
+    torch.testing.assert_close(F.sum(0), torch.tensor([2.0, -6.0], dtype=F.dtype), rtol=0, atol=0)
+    expected = torch.zeros_like(F)
+    expected[edge] = torch.tensor([0.5, -1.5], dtype=F.dtype)  # 4 nodes on the edge
+    torch.testing.assert_close(F, expected, rtol=0, atol=0)
+    # the same as giving each node its share, also added onto an existing case
+    model.add_force(nodes=edge, force=[[1.0, 0.0]] * 4, case=1)
+    model.add_force(nodes=edge, force=[4.0, 0.0], total=True, case=1)
+    torch.testing.assert_close(model.forces[1].view(-1, 2)[edge, 0], torch.full((4,), 2.0,
+                               dtype=F.dtype), rtol=0, atol=0)  # fmt: skip
+
+
+def test_add_force_rejects_bad_forces_and_cases():
+    grid = Grid((2, 2))
+    model = Elasticity(grid)
+    with pytest.raises(TorchFEMError, match=r"shape \(2,\) with total=True, got \(3, 2\)"):
+        model.add_force(box=([2, 0], [2, 2]), force=[[0.0, 1.0]] * 3, total=True)
+    with pytest.raises(TorchFEMError, match=r"shape \(2,\) or \(3, 2\), got \(3,\)"):
+        model.add_force(box=([2, 0], [2, 2]), force=[0.0, 1.0, 2.0])
+    with pytest.raises(TorchFEMError, match="finite"):
+        model.add_force(nodes=[0], force=[float("nan"), 0.0])
+    with pytest.raises(TorchFEMError, match="load case number"):
+        model.add_force(nodes=[0], force=[1.0, 0.0], case=-1)
+    with pytest.raises(TorchFEMError, match="no nodes"):
+        model.add_force(box=([5, 5], [6, 6]), force=[1.0, 0.0], total=True)

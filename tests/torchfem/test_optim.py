@@ -180,3 +180,34 @@ def test_errors():
         MMA([x], lower=1.0, upper=1.0).step(lambda: (x.sum(), x[0]))
     with pytest.raises(TorchFEMError, match="not finite"):
         MMA([x], lower=0.0, upper=2.0).step(lambda: (x.sum() / 0.0, x[0]))
+
+
+def test_non_finite_gradient_names_the_constraint_and_entries():
+    """sqrt(x - 1) at x = 1 has an infinite derivative: only constraint 1, entries 1 and 2."""
+    x = torch.ones(4, requires_grad=True)
+
+    def closure():
+        return x.square().sum(), [x.sum() - 1, torch.sqrt(x[1:3] - 1).sum()]
+
+    msg = r"^the gradient of constraint 1 is not finite in 2 of 4 entries \(x\[1\], x\[2\]\)$"
+    with pytest.raises(TorchFEMError, match=msg):
+        MMA([x], lower=0.0, upper=2.0).step(closure)
+    # as one tensor the constraints share a graph: the message says so
+    with pytest.raises(TorchFEMError, match="constraint 0 .* constraint 1 .* as a list"):
+        MMA([x], lower=0.0, upper=2.0).step(lambda: (closure()[0], torch.stack(closure()[1])))
+    # the objective, and entries of a second parameter (counted, the first five shown)
+    y = torch.ones(2, 7, requires_grad=True)
+    with pytest.raises(
+        TorchFEMError,
+        match=r"objective is not finite in 7 of 18 entries "
+        r"\(params\[1\]\[1, 0\], params\[1\]\[1, 1\], .*params\[1\]\[1, 4\], …\)$",
+    ):
+        GCMMA([x, y], lower=0.0, upper=2.0).step(lambda: (torch.sqrt(y[1] - 1).sum(), x[0]))
+
+
+def test_non_finite_value_names_the_function():
+    x = torch.ones(2, requires_grad=True)
+    with pytest.raises(TorchFEMError, match=r"^constraint 1 is not finite \(1: nan\)$"):
+        OC([x]).step(lambda: (x.sum(), [x[0] - 1, x[1] * float("nan")]))
+    with pytest.raises(TorchFEMError, match=r"^the objective is not finite \(inf\)$"):
+        MMA([x], lower=0.0, upper=2.0).step(lambda: (x.sum() / 0.0, x[0]))

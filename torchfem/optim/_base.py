@@ -8,8 +8,10 @@ import torch
 from ..errors import TorchFEMError
 
 
-def _as_values(out) -> tuple[torch.Tensor, torch.Tensor]:
-    """Split a closure's return value into the objective (scalar) and constraints (m,)."""
+def _as_values(out) -> tuple[torch.Tensor, torch.Tensor, list[torch.Tensor] | None]:
+    """Split a closure's return value into the objective (scalar), the constraints (m,) and,
+    when the closure gave them as a list, those m scalars (each has its own graph, so a NaN
+    derivative in one cannot spread to the others' gradients); None when it gave a tensor."""
     if isinstance(out, torch.Tensor):
         f0, g = out, None
     else:
@@ -24,12 +26,42 @@ def _as_values(out) -> tuple[torch.Tensor, torch.Tensor]:
         raise TorchFEMError(f"the objective must be a scalar, got shape {tuple(f0.shape)}")
     f0 = f0.reshape(())
     if g is None:
-        g = f0.new_zeros(0)
-    elif isinstance(g, list | tuple):
-        g = torch.stack([torch.as_tensor(v).reshape(()) for v in g]) if len(g) else f0.new_zeros(0)
-    else:
-        g = torch.as_tensor(g).reshape(-1)
-    return f0, g
+        return f0, f0.new_zeros(0), []
+    if isinstance(g, list | tuple):
+        parts = [torch.as_tensor(v).reshape(()) for v in g]
+        return f0, torch.stack(parts) if parts else f0.new_zeros(0), parts
+    return f0, torch.as_tensor(g).reshape(-1), None
+
+
+def _check_values(f0: torch.Tensor, g: torch.Tensor) -> None:
+    """Raise naming the objective or the constraint indices whose value is NaN or inf."""
+    parts = []
+    if not bool(torch.isfinite(f0)):
+        parts.append(f"the objective is not finite ({float(f0.detach())})")
+    bad = torch.nonzero(~torch.isfinite(g)).reshape(-1).tolist()
+    if bad:
+        values = ", ".join(f"{k}: {float(g[k].detach())}" for k in bad[:5])
+        more = ", …" if len(bad) > 5 else ""
+        parts.append(
+            f"constraint {bad[0]} is not finite"
+            if len(bad) == 1
+            else f"{len(bad)} constraints are not finite"
+        )
+        parts[-1] += f" ({values}{more})"
+    if parts:
+        raise TorchFEMError("; ".join(parts))
+
+
+def _entry_name(i: int, params: list[torch.Tensor]) -> str:
+    """Flat variable index ``i`` as an index into its parameter: ``x[3]``, or ``params[1][0, 2]``
+    when the optimizer has several parameters."""
+    for j, p in enumerate(params):
+        if i < p.numel():
+            idx = [int(v) for v in torch.unravel_index(torch.tensor(i), p.shape)] if p.dim() else []
+            name = "x" if len(params) == 1 else f"params[{j}]"
+            return f"{name}[{', '.join(map(str, idx))}]" if idx else name
+        i -= p.numel()
+    raise IndexError(i)
 
 
 class ConstrainedOptimizer(torch.optim.Optimizer):
@@ -76,11 +108,12 @@ class ConstrainedOptimizer(torch.optim.Optimizer):
         params = self._params()
         if not grad:
             with torch.no_grad():
-                f0, g = _as_values(closure())
+                f0, g, _ = _as_values(closure())
             return f0.detach(), g.detach(), None, None
         with torch.enable_grad():
-            f0, g = _as_values(closure())
-            outs = [f0, *g.unbind()]
+            f0, g, parts = _as_values(closure())
+            _check_values(f0, g)
+            outs = [f0, *(g.unbind() if parts is None else parts)]
             rows = []
             for k, out in enumerate(outs):
                 if not out.requires_grad:
@@ -99,13 +132,34 @@ class ConstrainedOptimizer(torch.optim.Optimizer):
                         ]
                     )
                 )
-        for name, v in (("objective", f0), ("constraints", g)):
-            if not bool(torch.isfinite(v).all()):
-                raise TorchFEMError(f"the {name} is not finite: {v.tolist()}")
         jac = torch.stack(rows)
         if not bool(torch.isfinite(jac).all()):
-            raise TorchFEMError("a gradient of the objective or constraints is not finite")
+            raise TorchFEMError(self._non_finite_gradients(jac, shared=parts is None))
         return f0.detach(), g.detach(), jac[0], jac[1:]
+
+    def _non_finite_gradients(self, jac: torch.Tensor, shared: bool, shown: int = 5) -> str:
+        """One line naming each function (objective, constraint k) whose gradient has NaN or
+        inf entries: how many, and the first ``shown`` of them as parameter indices. ``shared``:
+        the constraints came as one tensor (one graph)."""
+        params = self._params()
+        parts = []
+        for k, row in enumerate(jac):
+            bad = torch.nonzero(~torch.isfinite(row)).reshape(-1).tolist()
+            if not bad:
+                continue
+            where = ", ".join(_entry_name(i, params) for i in bad[:shown])
+            more = ", …" if len(bad) > shown else ""
+            name = "the objective" if k == 0 else f"constraint {k - 1}"
+            parts.append(
+                f"the gradient of {name} is not finite in {len(bad)} of {row.numel()} entries "
+                f"({where}{more})"
+            )
+        if shared and len(parts) > 1:
+            parts[-1] += (
+                " (constraints returned as one tensor share its graph, so a NaN derivative in "
+                "one reaches every row: return them as a list to isolate it)"
+            )
+        return "; ".join(parts)
 
     def _state_vector(self, key: str):
         """Concatenate per-parameter state ``key`` into (n,), or None when not yet set."""

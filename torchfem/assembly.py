@@ -5,9 +5,11 @@ every call only scatters new element values into it.
 from __future__ import annotations
 
 import warnings
+from functools import cached_property
 
 import torch
 
+from .errors import TorchFEMError
 from .linalg.pattern import SparsePattern
 
 
@@ -24,6 +26,7 @@ class Assembler:
         device = cell_dofs.device
         self.free = free
         self.free_dofs = torch.nonzero(free).reshape(-1)
+        self.cell_dofs = cell_dofs
         n = len(self.free_dofs)
         index = torch.full(free.shape, -1, dtype=torch.long, device=device)
         index[self.free_dofs] = torch.arange(n, device=device)
@@ -36,7 +39,7 @@ class Assembler:
         self._keep = None if self._all_kept else keep
         self._slot = slot.to(torch.int32) if len(cols) < 2**31 else slot
         self.pattern = SparsePattern(crow, cols, rows, n)
-        self._shared = None  # (Ke0, its scale map, calls) for scaled_values
+        self._shared = None  # (Ke, its scale map, calls) for scaled_values
 
     #: Largest scale map (entries) that :meth:`scaled_values` builds: 16M entries, 256 MiB
     #: (2D grids to ~250k cells, 3D to ~28k hexes); larger meshes keep the scatter.
@@ -45,6 +48,10 @@ class Assembler:
     @property
     def n_free(self) -> int:
         return self.pattern.n
+
+    @property
+    def n_cells(self) -> int:
+        return self.cell_dofs.shape[0]
 
     def values(self, element_matrices: torch.Tensor) -> torch.Tensor:
         """CSR values (nnz,) of the reduced matrix from (n_cells, kd, kd) element matrices."""
@@ -55,39 +62,82 @@ class Assembler:
         return out.index_add(0, self._slot, src)
 
     def scaled_values(
-        self, Ke0: torch.Tensor, scale: torch.Tensor, *, scale_map: str = "auto"
+        self, Ke: torch.Tensor, scale: torch.Tensor, *, scale_map: str = "auto"
     ) -> torch.Tensor:
-        """CSR values (nnz,) of ``Σ_e scale_e Ke0`` for one element matrix ``Ke0`` (kd, kd)
-        shared by every cell (a :class:`~torchfem.Grid`), differentiable in ``scale`` (n_cells,).
+        """CSR values (nnz,) of ``K(s) = Σ_e s_e K_e``, differentiable in ``scale`` (n_cells,).
 
-        The values are linear in ``scale``, so they can come from a sparse map (nnz, n_cells)
-        built once: one sparse mat-vec instead of expanding and scattering n_cells·kd² entries.
-        The map costs several scatters to build. ``scale_map`` says when to build it:
-        ``"auto"`` from the second call with the same ``Ke0`` (a one-off solve keeps the
-        scatter), ``"always"`` from the first (a design loop: every iteration then sums in the
-        same order, so a resumed run repeats an uninterrupted one exactly), ``"never"``.
+        Parameters
+        ----------
+        Ke : fixed element matrices: (kd, kd) or (1, kd, kd) shared by every cell (a
+            :class:`~torchfem.Grid`), or (n_cells, kd, kd), one per cell (any mesh).
+        scale : (n_cells,) per-cell factors s.
+        scale_map : when to assemble through the linear map of :meth:`scale_map`: ``"auto"``
+            from the second call with the same ``Ke`` (a one-off solve keeps the scatter),
+            ``"always"`` from the first (a design loop: every iteration then sums in the same
+            order, so a resumed run repeats an uninterrupted one exactly), ``"never"``.
+
+        Notes
+        -----
+        The values are linear in ``s``, so they can come from a sparse map P (nnz, n_cells)
+        built once: one sparse mat-vec ``P s`` instead of expanding and scattering
+        n_cells·kd² entries. The map is kept for the last ``Ke`` passed (by identity: pass the
+        same tensor every call) and its gradient is a gather (:meth:`scale_gradient`). It is
+        not built when ``Ke`` requires grad or the map would exceed :attr:`SCALE_MAP_ENTRIES`
+        entries; the scatter gives the same values to round-off.
+
+        Example
+        -------
+        >>> import torch
+        >>> from torchfem import Elasticity, Mesh, Grid
+        >>> g = Grid((2, 1))
+        >>> mesh = Mesh(g.nodes * torch.tensor([1.0, 2.0], dtype=g.dtype), g.cells, "quad")
+        >>> model = Elasticity(mesh).fix(box=([0, 0], [0, 2]))
+        >>> Ke, asm = model.element_stiffness(), model.assembler
+        >>> s = torch.tensor([1.0, 0.5], dtype=g.dtype)
+        >>> v = asm.scaled_values(Ke, s, scale_map="always")
+        >>> bool(torch.allclose(v, asm.values(Ke * s[:, None, None])))
+        True
         """
         if scale_map not in ("auto", "always", "never"):
-            raise ValueError(f"scale_map must be 'auto', 'always' or 'never', not {scale_map!r}")
-        n, kd = scale.shape[0], Ke0.shape[-1]
+            raise TorchFEMError(f"scale_map must be 'auto', 'always' or 'never', not {scale_map!r}")
+        Ke = self._check_matrices(Ke)
+        n, kd = self.n_cells, Ke.shape[-1]
+        if scale.shape != (n,):
+            raise TorchFEMError(f"scale must have shape ({n},), got {tuple(scale.shape)}")
         entries = n * kd * kd if self._all_kept else int(self._keep.sum())
-        if Ke0.requires_grad or entries > self.SCALE_MAP_ENTRIES or scale_map == "never":
-            return self.values(Ke0.expand(n, kd, kd) * scale[:, None, None])
-        if self._shared is None or self._shared[0] is not Ke0:
-            self._shared = (Ke0, None, 0)
-        Ke0_, fmap, calls = self._shared
+        if Ke.requires_grad or entries > self.SCALE_MAP_ENTRIES or scale_map == "never":
+            return self.values(Ke.expand(n, kd, kd) * scale[:, None, None])
+        if self._shared is None or self._shared[0] is not Ke:
+            self._shared = (Ke, None, 0)
+        _, fmap, calls = self._shared
         if fmap is None:
             if calls == 0 and scale_map == "auto":  # a one-off solve does not pay for the map
-                self._shared = (Ke0, None, 1)
-                return self.values(Ke0.expand(n, kd, kd) * scale[:, None, None])
-            fmap = self._scale_map(Ke0, n)
-            self._shared = (Ke0, fmap, 2)
-        return _ScaledValues.apply(scale, fmap, Ke0, self)
+                self._shared = (Ke, None, 1)
+                return self.values(Ke.expand(n, kd, kd) * scale[:, None, None])
+            fmap = self.scale_map(Ke)
+            self._shared = (Ke, fmap, 2)
+        return _ScaledValues.apply(scale, fmap, Ke, self)
 
-    def _scale_map(self, Ke0: torch.Tensor, n: int) -> torch.Tensor:
-        kd2 = Ke0.numel()
-        cell = torch.arange(n, device=Ke0.device).repeat_interleave(kd2)
-        weight = Ke0.detach().reshape(-1).repeat(n)
+    def _check_matrices(self, Ke: torch.Tensor) -> torch.Tensor:
+        kd = self.cell_dofs.shape[1]
+        if Ke.shape not in ((kd, kd), (1, kd, kd), (self.n_cells, kd, kd)):
+            raise TorchFEMError(
+                f"element matrices must have shape ({kd}, {kd}), (1, {kd}, {kd}) or "
+                f"({self.n_cells}, {kd}, {kd}), got {tuple(Ke.shape)}"
+            )
+        return Ke
+
+    def scale_map(self, Ke: torch.Tensor) -> torch.Tensor:
+        """The sparse CSR map P (nnz, n_cells) with ``P @ s`` the values of ``Σ_e s_e K_e``.
+
+        ``Ke`` as in :meth:`scaled_values` (its values are copied, detached). Column ``e`` of P
+        holds cell e's entries of ``K_e`` at their CSR slots (fixed dofs dropped); a row sums
+        over the cells sharing that slot, in ascending cell order.
+        """
+        Ke = self._check_matrices(Ke).detach()
+        n, kd2 = self.n_cells, Ke.shape[-1] ** 2
+        cell = torch.arange(n, device=Ke.device).repeat_interleave(kd2)
+        weight = Ke.reshape(-1).repeat(n) if Ke.numel() == kd2 else Ke.reshape(-1)
         if not self._all_kept:
             cell, weight = cell[self._keep], weight[self._keep]
         # CSR straight from the slots: a cell's entries land in distinct slots, so sorting them
@@ -95,7 +145,7 @@ class Assembler:
         slot = self._slot
         order = torch.argsort(slot, stable=True)  # int32 slots sort faster than int64
         nnz = self.pattern.nnz
-        crow = torch.zeros(nnz + 1, dtype=torch.long, device=Ke0.device)
+        crow = torch.zeros(nnz + 1, dtype=torch.long, device=Ke.device)
         crow[1:] = torch.cumsum(torch.bincount(slot, minlength=nnz), 0)
         with warnings.catch_warnings():  # torch flags sparse CSR as beta
             warnings.simplefilter("ignore", UserWarning)
@@ -103,12 +153,52 @@ class Assembler:
                 crow, cell[order], weight[order], (nnz, n), check_invariants=False
             )
 
-    def _scatter_back(self, g: torch.Tensor, Ke0: torch.Tensor) -> torch.Tensor:
-        """∂/∂scale of ``gᵀ values``: per cell ``Σ_ij g[slot(e,i,j)] Ke0_ij``."""
+    def scale_gradient(self, g: torch.Tensor, Ke: torch.Tensor) -> torch.Tensor:
+        """∂(gᵀ v)/∂s (n_cells,) for the values ``v`` of ``Σ_e s_e K_e`` and a gradient ``g``
+        (nnz,) on them: per cell ``Σ_ij g[slot(e, i, j)] (K_e)_ij``, a gather (no transposed
+        map)."""
+        Ke = self._check_matrices(Ke).detach()
         full = g[self._slot.long()]
         if not self._all_kept:
             full = g.new_zeros(self._keep.shape[0]).masked_scatter(self._keep, full)
-        return full.reshape(-1, Ke0.numel()) @ Ke0.detach().reshape(-1)
+        full = full.reshape(self.n_cells, -1)
+        kd2 = full.shape[1]
+        if Ke.numel() == kd2:
+            return full @ Ke.reshape(-1)
+        return (full * Ke.reshape(self.n_cells, kd2)).sum(1)
+
+    def _scatter_back(self, g: torch.Tensor, Ke: torch.Tensor) -> torch.Tensor:
+        return self.scale_gradient(g, Ke)
+
+    def cell_bilinear(self, Ke: torch.Tensor, lam: torch.Tensor, u: torch.Tensor) -> torch.Tensor:
+        """``Σ_k λ_{k,e}ᵀ K_e u_{k,e}`` per cell (n_cells,) for free-dof vectors ``lam``, ``u``
+        of shape (n_free,) or (n_free, n_cases); fixed dofs read zero.
+
+        This is ``∂(λᵀ K(s) u)/∂s``, the adjoint gradient of a solve with ``K(s) = Σ_e s_e K_e``
+        (minus it, for ``u = K⁻¹ b`` and the adjoint ``λ``), gathered per cell without forming
+        the products on the pattern.
+        """
+        Ke = self._check_matrices(Ke).detach()
+        if lam.shape != u.shape or lam.shape[0] != self.n_free:
+            raise TorchFEMError(
+                f"lam and u must both have {self.n_free} rows (free dofs), "
+                f"got {tuple(lam.shape)} and {tuple(u.shape)}"
+            )
+        local = self._cell_free_dofs
+        pad = u.new_zeros(1, *u.shape[1:])
+        ue = torch.cat([u, pad])[local]  # (n_cells, kd[, k])
+        le = torch.cat([lam, pad])[local]
+        if u.dim() == 1:
+            ue, le = ue[..., None], le[..., None]
+        Ku = (Ke if Ke.dim() == 3 else Ke[None]) @ ue  # (n_cells, kd, k)
+        return (le * Ku).sum((1, 2))
+
+    @cached_property
+    def _cell_free_dofs(self) -> torch.Tensor:
+        """(n_cells, kd) free-dof index of every cell entry, ``n_free`` for a fixed dof."""
+        index = torch.full(self.free.shape, self.n_free, dtype=torch.long, device=self.free.device)
+        index[self.free_dofs] = torch.arange(self.n_free, device=self.free.device)
+        return index[self.cell_dofs]
 
     def reduce(self, vector: torch.Tensor) -> torch.Tensor:
         """Restrict full-dof vectors (..., n_dofs) to free dofs (..., n_free)."""

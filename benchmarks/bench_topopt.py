@@ -25,7 +25,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from top3d_numpy import top3d  # noqa: E402
 from top88_numpy import top88  # noqa: E402
 
-from designs.compliance import cantilever, mbb, run  # noqa: E402
+from designs.compliance import Settings, cantilever, mbb, run  # noqa: E402
 
 CASES = {
     "mbb60": (60, 20),
@@ -45,10 +45,8 @@ def time_ours(shape, iterations, device):
     problem = mbb(*shape) if len(shape) == 2 else cantilever(*shape)
     t0 = time.perf_counter()
     run(
-        problem,
-        max_iter=iterations,
-        progress=False,
-        plot=False,
+        problem.replace(max_iter=iterations),
+        Settings(progress=False, plot=False),
         device=device,
         callback=lambda it, x, info: stamps.append(time.perf_counter()),
     )

@@ -23,14 +23,14 @@ def register(sub):
 
 
 def run(args) -> int:
-    from designs.compliance import mbb
+    from designs.compliance import Settings, mbb
     from designs.compliance import run as optimize
 
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     t0 = time.perf_counter()
     # step 1: the design
-    result = optimize(mbb(60, 20), out=out / "mbb", progress=not args.json)
+    result = optimize(mbb(60, 20), Settings(progress=not args.json), out=out / "mbb")
     files = [str(result.path / name) for name in ("result.json", "result.npz", "convergence.png")]
     # step 2: the files a laser cutter and a printer read, through the export command's code
     from .export import export_result, print_report

@@ -20,7 +20,7 @@ import numpy as np
 
 FORMAT_VERSION = 1
 
-__all__ = ["FORMAT_VERSION", "Result", "versions", "write_atomic", "write_result"]
+__all__ = ["FORMAT_VERSION", "Result", "save", "versions", "write_atomic", "write_result"]
 
 
 def versions() -> dict:
@@ -178,3 +178,18 @@ def write_result(path, result: Result) -> Path:
     write_atomic(path / "result.npz", buf.getvalue())
     write_atomic(path / "result.json", text.encode("utf-8"))
     return path
+
+
+def save(result, out) -> dict[str, Path]:
+    """Write a design's result directory: ``result.npz`` and ``result.json`` from
+    ``result.to_result()``, then each file of ``result.outputs()`` (a mapping of file name to a
+    function that writes that file to the path it is given). Returns the paths by name."""
+    out = Path(out)
+    record = result.to_result()
+    write_result(out, record)
+    files = {"result.npz": out / "result.npz", "result.json": out / "result.json"}
+    outputs = result.outputs() if hasattr(result, "outputs") else {}
+    for name, write in outputs.items():
+        write(out / name)
+        files[name] = out / name
+    return files

@@ -1,27 +1,30 @@
 """Minimum-compliance topology optimization (SIMP, filters, OC / MMA / GCMMA).
 
-``run(problem) -> Result``; built-in problems ``mbb``, ``cantilever``, ``lbracket``, ``bridge``
-(2D, and 3D with ``nelz``); problems load from TOML with :meth:`Problem.from_toml`.
+``run(problem, settings) -> ComplianceResult``; built-in problems ``mbb``, ``cantilever``,
+``lbracket``, ``bridge`` (2D, and 3D with ``nelz``); problems load from TOML with
+:meth:`Problem.from_toml`.
 """
 
 from .model import ComplianceModel
-from .problem import Load, Problem, Region, Support
+from .problem import Load, Problem, Region, Settings, Support
 from .problems import BUILTINS, bridge, builtin, cantilever, lbracket, mbb
-from .run import plot_convergence, plot_design, run
+from .run import ComplianceResult, convergence_png, design_png, run
 
 __all__ = [
     "BUILTINS",
     "ComplianceModel",
+    "ComplianceResult",
     "Load",
     "Problem",
     "Region",
+    "Settings",
     "Support",
     "bridge",
     "builtin",
     "cantilever",
     "lbracket",
     "mbb",
-    "plot_convergence",
-    "plot_design",
+    "convergence_png",
+    "design_png",
     "run",
 ]

@@ -9,53 +9,85 @@ support can follow a drawn region of the design domain.
 
 from __future__ import annotations
 
-import dataclasses
-import math
-import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Annotated, Any, Literal
+
+from pydantic import ByteSize, Field
 
 from torchfem.errors import TorchFEMError
+
+from ..config import (
+    Config,
+    Fraction,
+    NonNegativeFloat,
+    NonNegativeInt,
+    PoissonRatio,
+    PositiveFloat,
+    PositiveInt,
+    UnitInterval,
+    load_toml,
+)
 
 FILTERS = ("sensitivity", "density", "none")
 OPTIMIZERS = ("oc", "mma", "gcmma")
 INTERPOLATIONS = ("simp", "ramp", "pedersen")
 AXES = "xyz"
 
+#: A box ``[[lo...], [hi...]]`` in model coordinates.
+Box = Annotated[
+    list[Annotated[list[float], Field(min_length=2, max_length=3)]],
+    Field(min_length=2, max_length=2),
+]
+
+
+def _one_region(entry, what: str) -> None:
+    if (entry.box is None) == (entry.mask is None):
+        raise TorchFEMError(f"each of {what} needs exactly one of box or mask")
+
 
 @dataclass
-class Load:
+class Load(Config):
     """Nodal force ``force`` on every node in ``box`` (or ``mask``); with ``total = true`` the
     force is split evenly over the selected nodes. ``case`` numbers the load case."""
 
-    force: list
-    box: list | None = None
-    mask: object = None
-    case: int = 0
+    force: list[float]
+    box: Box | None = None
+    mask: Any = None
+    case: NonNegativeInt = 0
     total: bool = False
+
+    def check(self):
+        _one_region(self, "loads")
 
 
 @dataclass
-class Support:
+class Support(Config):
     """Clamp the ``dofs`` (e.g. ``"xy"``, ``"y"``; default all) of the nodes in ``box`` or
     ``mask``."""
 
-    box: list | None = None
-    mask: object = None
-    dofs: str | None = None
+    box: Box | None = None
+    mask: Any = None
+    dofs: Annotated[str, Field(pattern="^[xyz]+$")] | None = None
+
+    def check(self):
+        _one_region(self, "supports")
 
 
 @dataclass
-class Region:
+class Region(Config):
     """Cells whose centres lie in ``box`` (or in ``mask``), fixed to density ``value``."""
 
-    box: list | None = None
-    mask: object = None
-    value: float = 1.0
+    box: Box | None = None
+    mask: Any = None
+    value: UnitInterval = 1.0
+
+    def check(self):
+        _one_region(self, "passive")
 
 
 @dataclass
-class Problem:
+class Problem(Config):
     """A minimum-compliance topology optimization problem on a structured grid.
 
     Attributes
@@ -65,89 +97,73 @@ class Problem:
     cell_size : cell edge length (model units).
     volfrac : upper volume bound v_max (fraction of the whole domain).
     vmin : lower volume bound (self-weight problems need vmin > 0).
-    penal, interpolation, E0, E_min, nu, ramp_q, pedersen_mu : material law
-        (``"simp"``, ``"ramp"`` or ``"pedersen"``, paper 001 eq. 3).
-    rmin, filter : filter radius (model units) and ``"sensitivity"``, ``"density"`` or ``"none"``.
+    penal : penalization exponent p of the interpolation law.
+    interpolation : stiffness law: ``"simp"``, ``"ramp"`` or ``"pedersen"`` (Pedersen's
+        low-density law for self-weight, Martínez et al. 2015 eq. 3).
+    E0 : Young's modulus of the solid.
+    E_min : Young's modulus of void (keeps K non-singular).
+    nu : Poisson's ratio.
+    ramp_q : q of the RAMP law.
+    pedersen_mu : μ of Pedersen's law.
+    rmin : filter radius (model units).
+    filter : ``"sensitivity"`` (Sigmund's), ``"density"`` or ``"none"``.
     heaviside : add a Heaviside projection after the density filter, with β doubling every
         ``beta_every`` iterations from 1 up to ``beta_max``.
-    optimizer, move, max_iter, tol : ``"oc"``, ``"mma"`` or ``"gcmma"``; move limit; iteration
-        cap; stop when the largest density change is <= ``tol`` (top88: 0.01).
-    loads, supports : lists of :class:`Load`, :class:`Support`.
+    beta_max : the projection's final sharpness β.
+    beta_every : iterations between doublings of β.
+    optimizer : ``"oc"``, ``"mma"`` or ``"gcmma"``.
+    move : move limit of a step (density change).
+    max_iter : iteration cap.
+    tol : stop when the largest density change is <= tol (top88: 0.01).
+    loads : list of :class:`Load`.
+    supports : list of :class:`Support`.
     case_weights : weight of each load case in the objective (default 1 each).
     passive : list of :class:`Region` (value 1 = solid, 0 = void, anything else fixed there).
     self_weight : gravity g; adds ``−g x_e V_e / k`` along −y on each of a cell's k nodes.
     symmetry : axes (``"x"``, ``"y"``, ``"z"``) of mirror planes through the domain's centre;
-        only one half (quarter …) of the cells are design variables (paper 001 §5.2).
+        only one half (quarter …) of the cells are design variables (Martínez et al. 2015
+        §5.2).
     """
 
     name: str = "custom"
-    shape: list = field(default_factory=lambda: [60, 20])
-    cell_size: float = 1.0
-    volfrac: float = 0.5
-    vmin: float = 0.0
-    penal: float = 3.0
-    interpolation: str = "simp"
-    E0: float = 1.0
-    E_min: float = 1e-9
-    nu: float = 0.3
-    ramp_q: float = 8.0
-    pedersen_mu: float = 0.25
-    rmin: float = 1.5
-    filter: str = "sensitivity"
+    shape: Annotated[list[PositiveInt], Field(min_length=2, max_length=3)] = field(
+        default_factory=lambda: [60, 20]
+    )
+    cell_size: PositiveFloat = 1.0
+    volfrac: Fraction = 0.5
+    vmin: Annotated[float, Field(ge=0, lt=1)] = 0.0
+    penal: Annotated[float, Field(ge=1)] = 3.0
+    interpolation: Literal["simp", "ramp", "pedersen"] = "simp"
+    E0: PositiveFloat = 1.0
+    E_min: NonNegativeFloat = 1e-9
+    nu: PoissonRatio = 0.3
+    ramp_q: NonNegativeFloat = 8.0
+    pedersen_mu: NonNegativeFloat = 0.25
+    rmin: PositiveFloat = 1.5
+    filter: Literal["sensitivity", "density", "none"] = "sensitivity"
     heaviside: bool = False
-    beta_max: float = 32.0
-    beta_every: int = 40
-    optimizer: str = "oc"
-    move: float = 0.2
-    max_iter: int = 200
-    tol: float = 0.01
-    loads: list = field(default_factory=list)
-    supports: list = field(default_factory=list)
-    case_weights: list | None = None
-    passive: list = field(default_factory=list)
-    self_weight: float = 0.0
-    symmetry: list = field(default_factory=list)
-
-    def __post_init__(self):
-        self.loads = [v if isinstance(v, Load) else _make(Load, v, "loads") for v in self.loads]
-        self.supports = [
-            v if isinstance(v, Support) else _make(Support, v, "supports") for v in self.supports
-        ]
-        self.passive = [
-            v if isinstance(v, Region) else _make(Region, v, "passive") for v in self.passive
-        ]
-        self.shape = [int(n) for n in self.shape]
-        self.validate()
+    beta_max: Annotated[float, Field(ge=1)] = 32.0
+    beta_every: PositiveInt = 40
+    optimizer: Literal["oc", "mma", "gcmma"] = "oc"
+    move: Fraction = 0.2
+    max_iter: PositiveInt = 200
+    tol: NonNegativeFloat = 0.01
+    loads: list[Load] = field(default_factory=list)
+    supports: list[Support] = field(default_factory=list)
+    case_weights: list[NonNegativeFloat] | None = None
+    passive: list[Region] = field(default_factory=list)
+    self_weight: NonNegativeFloat = 0.0
+    symmetry: list[Literal["x", "y", "z"]] = field(default_factory=list)
 
     @property
     def dim(self) -> int:
         return len(self.shape)
 
-    def validate(self) -> None:
-        """Raise :class:`TorchFEMError` naming the first bad value."""
-        if len(self.shape) not in (2, 3) or min(self.shape) < 1:
-            raise TorchFEMError(f"shape must be 2 or 3 positive ints, got {self.shape}")
+    def check(self) -> None:
+        """The rules between fields (each field's own range is in its type)."""
         checks = [
-            (0 < self.volfrac <= 1, f"volfrac must be in (0, 1], got {self.volfrac}"),
-            (0 <= self.vmin < self.volfrac, f"need 0 <= vmin < volfrac, got vmin={self.vmin}"),
-            (self.penal >= 1, f"penal must be >= 1, got {self.penal}"),
-            (0 <= self.E_min < self.E0, f"need 0 <= E_min < E0, got {self.E_min}, {self.E0}"),
-            (-1 < self.nu < 0.5, f"nu must be in (-1, 0.5), got {self.nu}"),
-            (self.rmin > 0 and math.isfinite(self.rmin), f"rmin must be > 0, got {self.rmin}"),
-            (self.filter in FILTERS, f"filter must be one of {FILTERS}, got {self.filter!r}"),
-            (
-                self.optimizer in OPTIMIZERS,
-                f"optimizer must be one of {OPTIMIZERS}, got {self.optimizer!r}",
-            ),
-            (
-                self.interpolation in INTERPOLATIONS,
-                f"interpolation must be one of {INTERPOLATIONS}, got {self.interpolation!r}",
-            ),
-            (0 < self.move <= 1, f"move must be in (0, 1], got {self.move}"),
-            (self.max_iter >= 1, f"max_iter must be >= 1, got {self.max_iter}"),
-            (self.tol >= 0, f"tol must be >= 0, got {self.tol}"),
-            (self.cell_size > 0, f"cell_size must be > 0, got {self.cell_size}"),
-            (self.self_weight >= 0, f"self_weight must be >= 0, got {self.self_weight}"),
+            (self.vmin < self.volfrac, f"need vmin < volfrac, got {self.vmin} and {self.volfrac}"),
+            (self.E_min < self.E0, f"need E_min < E0, got {self.E_min}, {self.E0}"),
             (
                 all(a in AXES[: self.dim] for a in self.symmetry),
                 f"symmetry axes must be among {AXES[: self.dim]!r}, got {self.symmetry}",
@@ -179,10 +195,16 @@ class Problem:
         for load in self.loads:
             if len(load.force) != self.dim:
                 raise TorchFEMError(f"load force {load.force} must have {self.dim} components")
+        for group, entries in (("loads", self.loads), ("supports", self.supports)):
+            for entry in entries:
+                if entry.box is not None and any(len(c) != self.dim for c in entry.box):
+                    raise TorchFEMError(
+                        f"a box of {group} needs {self.dim} coordinates per corner, got {entry.box}"
+                    )
         for s in self.supports:
             if s.dofs is None:
                 s.dofs = AXES[: self.dim]
-            if not s.dofs or any(a not in AXES[: self.dim] for a in s.dofs):
+            if any(a not in AXES[: self.dim] for a in s.dofs):
                 raise TorchFEMError(f"support dofs {s.dofs!r} must be among {AXES[: self.dim]!r}")
         n_cases = max((ld.case for ld in self.loads), default=0) + 1
         if self.case_weights is not None and len(self.case_weights) != n_cases:
@@ -190,62 +212,59 @@ class Problem:
                 f"case_weights has {len(self.case_weights)} entries for {n_cases} load cases"
             )
 
-    def to_dict(self) -> dict:
-        """Plain dict with the keys of the TOML file (None entries dropped)."""
-        return _drop_none(dataclasses.asdict(self))
-
-    def replace(self, **changes) -> Problem:
-        """A copy with some fields changed (validated again)."""
-        return Problem(**{**self.to_dict(), **changes})
-
-    @classmethod
-    def from_dict(cls, data: dict) -> Problem:
-        known = {f.name for f in dataclasses.fields(cls)}
-        unknown = sorted(set(data) - known)
-        if unknown:
-            raise TorchFEMError(f"unknown problem keys {unknown}; valid keys: {sorted(known)}")
-        return cls(**data)
-
     @classmethod
     def from_toml(cls, path) -> Problem:
         """Read a problem from a TOML file (``[[loads]]``, ``[[supports]]``, ``[[passive]]``
         tables and top-level scalars; a ``base = "mbb"`` key starts from a built-in problem
         sized by ``shape``)."""
         path = Path(path)
-        if not path.is_file():
-            raise FileNotFoundError(f"problem file {str(path)!r} does not exist")
-        try:
-            data = tomllib.loads(path.read_text(encoding="utf-8"))
-        except tomllib.TOMLDecodeError as exc:
-            raise TorchFEMError(f"{str(path)!r} is not valid TOML: {exc}") from None
-        for entry in (*data.get("loads", []), *data.get("supports", []), *data.get("passive", [])):
-            if isinstance(entry.get("mask"), str):  # mask files are relative to the TOML file
-                entry["mask"] = str((path.parent / entry["mask"]).resolve())
+        data = load_toml(path)
+        for key in ("loads", "supports", "passive"):
+            for entry in data.get(key, []) if isinstance(data.get(key), list) else []:
+                if isinstance(entry, dict) and isinstance(entry.get("mask"), str):
+                    # mask files are relative to the TOML file
+                    entry["mask"] = str((path.parent / entry["mask"]).resolve())
         base = data.pop("base", None)
-        if base is not None:
-            from .problems import builtin
+        if base is None:
+            return cls.from_dict(data, source=str(path))
+        from .problems import builtin
 
-            shape = data.pop("shape", None)
-            kwargs = (
-                {} if shape is None else dict(zip(("nelx", "nely", "nelz"), shape, strict=False))
-            )
-            return builtin(base, **kwargs).replace(**data)
-        return cls.from_dict(data)
-
-
-def _make(cls, value, key):
-    if not isinstance(value, dict):
-        raise TorchFEMError(f"each entry of {key} must be a table, got {value!r}")
-    known = {f.name for f in dataclasses.fields(cls)}
-    unknown = sorted(set(value) - known)
-    if unknown:
-        raise TorchFEMError(f"unknown keys {unknown} in {key}; valid: {sorted(known)}")
-    return cls(**value)
+        shape = data.pop("shape", None)
+        if shape is not None and not isinstance(shape, list):
+            raise TorchFEMError(f"{str(path)!r}: shape = {shape!r}: Input should be a valid list")
+        sizes = {} if shape is None else dict(zip(("nelx", "nely", "nelz"), shape, strict=False))
+        try:
+            problem = builtin(base, **sizes)
+        except TorchFEMError as exc:
+            raise TorchFEMError(f"{str(path)!r}: {exc}") from None
+        return cls.from_dict({**problem.to_dict(), **data}, source=str(path))
 
 
-def _drop_none(value):
-    if isinstance(value, dict):
-        return {k: _drop_none(v) for k, v in value.items() if v is not None}
-    if isinstance(value, list):
-        return [_drop_none(v) for v in value]
-    return value
+@dataclass(frozen=True)
+class Settings(Config):
+    """How a compliance problem is solved and what the run writes.
+
+    Attributes
+    ----------
+    backend : linear solver (``"auto"``, ``"pardiso"``, ``"splu"``, ``"cg"``, ``"amg"``,
+        ``"multigrid"``, ``"multigrid-csr"``; see ``torchfem.linalg``).
+    checkpoint_every : save OUT/checkpoint.pt every this many iterations (0: only when stopped
+        by SIGINT/SIGTERM, and at the end); needs an output directory.
+    progress : show a progress bar on stderr.
+    plot : write convergence.png and design.png into the output directory.
+    max_memory : refuse a problem whose estimated peak memory exceeds this (bytes, or a size
+        such as ``"8GB"``, ``"512MiB"``); default: the memory this machine has available.
+    """
+
+    backend: str = "auto"
+    checkpoint_every: NonNegativeInt = 10
+    progress: bool = True
+    plot: bool = True
+    max_memory: ByteSize | None = None
+
+    def check(self) -> None:
+        from torchfem.linalg import available_backends
+
+        names = ["auto", *available_backends()]
+        if self.backend not in names:
+            raise TorchFEMError(f"backend = {self.backend!r}: choose one of {', '.join(names)}")

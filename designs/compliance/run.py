@@ -1,4 +1,4 @@
-"""The optimization loop of the compliance design: ``run(problem) -> Result``."""
+"""The optimization loop of the compliance design: ``run(problem, settings)``."""
 
 from __future__ import annotations
 
@@ -6,6 +6,7 @@ import dataclasses
 import io
 import sys
 import time
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -15,11 +16,10 @@ from tqdm.auto import tqdm
 from torchfem.errors import TorchFEMError
 from torchfem.optim import GCMMA, MMA, OC
 
-from ..result import Result, write_atomic, write_result
+from ..checkpoint import Checkpoints
+from ..result import Result, save, write_atomic
 from .model import ComplianceModel
-from .problem import Problem
-
-CHECKPOINT = "checkpoint.pt"
+from .problem import Problem, Settings
 
 
 def make_optimizer(problem: Problem, params):
@@ -55,203 +55,248 @@ def _closure(model: ComplianceModel, x, problem: Problem, state: dict, evals: li
     return closure
 
 
-def _resumable(problem: dict) -> dict:
-    """The problem keys a checkpoint must agree on (the iteration cap may grow)."""
-    return {k: v for k, v in problem.items() if k != "max_iter"}
+@dataclass(frozen=True)
+class ComplianceResult:
+    """What a compliance run produced.
 
+    Attributes
+    ----------
+    problem, settings : what was solved, and how.
+    density : grid-shaped float64 physical densities in [0, 1], indexed ``[ix, iy(, iz)]``.
+    history : per iteration: ``compliance`` (of the design the step started from, as top88
+        prints it), ``volume_fraction``, ``change``, and ``case_compliance`` with several load
+        cases.
+    iterations, converged : iterations done; whether the largest density change fell to
+        ``problem.tol``.
+    timings : ``total_s`` (resumed runs included) and ``per_iteration_s``.
+    anchors, passive_solid, passive_void : grid-shaped bool: cells touching a support or a
+        load, cells fixed solid, cells fixed void.
+    cell_size, origin : (dim,) model units.
+    n_design_variables : independent densities (after passive cells and symmetry).
+    resumed_from : the checkpoint's iteration when the run resumed, else None.
+    path, files : the result directory and the files written there, when ``out`` was given.
+    """
 
-def _save_checkpoint(path: Path, payload: dict) -> None:
-    buf = io.BytesIO()
-    torch.save(payload, buf)
-    write_atomic(path, buf.getvalue())
+    problem: Problem
+    settings: Settings
+    density: np.ndarray
+    history: dict
+    iterations: int
+    converged: bool
+    timings: dict
+    anchors: np.ndarray
+    passive_solid: np.ndarray
+    passive_void: np.ndarray
+    cell_size: tuple
+    origin: tuple
+    n_design_variables: int
+    resumed_from: int | None = None
+    path: Path | None = None
+    files: dict = field(default_factory=dict)
+
+    def summary(self) -> dict:
+        """Final scalars: ``compliance`` (of the last analysed design), ``volume_fraction``,
+        ``iterations``, ``converged``, ``n_cells``, ``n_design_variables``, ``time_s``."""
+        history = self.history["compliance"]
+        return {
+            "compliance": history[-1] if history else None,
+            "volume_fraction": float(self.density.mean()),
+            "iterations": self.iterations,
+            "converged": self.converged,
+            "n_cells": int(self.density.size),
+            "n_design_variables": self.n_design_variables,
+            "time_s": self.timings["total_s"],
+        }
+
+    def to_result(self) -> Result:
+        """The result directory's record (``docs/results.md``)."""
+        summary = self.summary()
+        settings = {
+            **dataclasses.asdict(self.settings),
+            "optimizer": self.problem.optimizer,
+            "move": self.problem.move,
+            "filter": self.problem.filter,
+            "rmin": self.problem.rmin,
+            "max_iter": self.problem.max_iter,
+            "tol": self.problem.tol,
+            "resumed_from": self.resumed_from,
+        }
+        return Result(
+            design="compliance",
+            density=self.density,
+            cell_size=self.cell_size,
+            origin=self.origin,
+            problem=self.problem.to_dict(),
+            settings=settings,
+            summary={k: v for k, v in summary.items() if k != "time_s"},
+            history=self.history,
+            timings=self.timings,
+            anchors=self.anchors,
+            passive_solid=self.passive_solid,
+            passive_void=self.passive_void,
+        )
+
+    def outputs(self) -> dict:
+        """The pictures beside result.npz/json: convergence.png and design.png."""
+        if not self.settings.plot:
+            return {}
+        return {
+            "convergence.png": lambda path: write_atomic(path, convergence_png(self)),
+            "design.png": lambda path: write_atomic(path, design_png(self)),
+        }
 
 
 def run(
     problem: Problem,
+    settings: Settings | None = None,
     *,
     out=None,
-    progress: bool = True,
-    checkpoint_every: int = 0,
     resume: bool = False,
-    max_iter: int | None = None,
-    device=None,
-    backend: str = "auto",
-    plot: bool = True,
     callback=None,
-) -> Result:
-    """Optimize ``problem`` and return its :class:`~designs.Result`.
+    device=None,
+) -> ComplianceResult:
+    """Optimize ``problem`` and return a :class:`ComplianceResult`.
 
     Parameters
     ----------
-    problem : the problem (see :class:`Problem`).
-    out : result directory; when given, ``result.npz``/``result.json``, ``convergence.png`` and
-        (2D) ``design.png`` are written there, and checkpoints too.
-    progress : show a tqdm progress bar on stderr.
-    checkpoint_every : save ``checkpoint.pt`` (design, optimizer state, history) every this many
-        iterations (0: never). Needs ``out``.
-    resume : continue from ``out/checkpoint.pt`` if it exists (the problem must be the same).
-    max_iter : overrides ``problem.max_iter``.
-    device, backend : where to compute and which linear solver (see ``torchfem.linalg``).
-    plot : write the PNGs (needs matplotlib).
+    problem : the problem (see :class:`Problem`); ``problem.max_iter`` caps the iterations.
+    settings : solver, checkpoint and output :class:`Settings` (defaults when None).
+    out : result directory: checkpoints go there during the run, and ``result.npz``,
+        ``result.json``, ``convergence.png``, ``design.png`` at the end.
+    resume : continue from ``out/checkpoint.pt`` (same problem; the iteration cap may grow).
     callback : called as ``callback(iteration, x_phys, info)`` after every iteration.
+    device : where to compute (a torch device or its name).
 
-    Returns
-    -------
-    Result with ``density`` (grid shape), ``summary`` (``compliance`` — of the last analysed
-    design, as top88 prints it —, ``volume_fraction``, ``iterations``, ``converged``) and per
-    iteration ``history`` (``compliance``, ``volume_fraction``, ``change``, per-case
-    ``case_compliance`` when there are several load cases).
+    Examples
+    --------
+    >>> from designs.compliance import Settings, mbb, run
+    >>> result = run(mbb(30, 10, max_iter=5), Settings(progress=False))
+    >>> result.iterations
+    5
     """
-    t_start = time.perf_counter()
-    max_iter = problem.max_iter if max_iter is None else int(max_iter)
-    if checkpoint_every and out is None:
-        raise TorchFEMError("checkpoint_every needs an output directory (out)")
-    out = None if out is None else Path(out)
-    if out is not None:
-        if out.exists() and not out.is_dir():
-            raise TorchFEMError(f"output path {str(out)!r} exists and is not a directory")
-        out.mkdir(parents=True, exist_ok=True)
-    model = ComplianceModel(problem, device=device, backend=backend)
+    settings = Settings() if settings is None else settings
+    out = _output_dir(out)
+    ckpt = Checkpoints(
+        out,
+        every=settings.checkpoint_every,
+        resume=resume,
+        identity={k: v for k, v in problem.to_dict().items() if k != "max_iter"},
+    )
+    model = ComplianceModel(problem, device=device, backend=settings.backend)
     x = model.initial().requires_grad_(True)
     opt = make_optimizer(problem, [x])
     history = {"compliance": [], "volume_fraction": [], "change": []}
     if model.n_cases > 1:
         history["case_compliance"] = []
     state: dict = {"scale": None}
-    start, elapsed = 0, 0.0
-    ckpt = None if out is None else out / CHECKPOINT
-    if resume and ckpt is not None and ckpt.is_file():
-        saved = torch.load(ckpt, map_location=model.grid.device, weights_only=False)
-        if _resumable(saved["problem"]) != _resumable(problem.to_dict()):
-            raise TorchFEMError(
-                f"{str(ckpt)!r} belongs to a different problem; remove it or drop --resume"
-            )
+    saved = ckpt.load()
+    if saved is not None:
         with torch.no_grad():
-            x.copy_(saved["x"])
+            x.copy_(saved["x"].to(x))
         opt.load_state_dict(saved["optimizer"])
-        history, state, start = saved["history"], saved["state"], saved["iteration"]
-        elapsed = saved.get("elapsed_s", 0.0)
+        history, state = saved["history"], saved["state"]
         if model.projection is not None:
             model.projection.beta = saved["beta"]
+    it = ckpt.resumed_from or 0
     n = model.grid.n_cells
     converged = bool(history["change"]) and history["change"][-1] <= problem.tol
+
+    def snapshot():
+        return {
+            "x": x.detach().cpu().clone(),
+            "optimizer": opt.state_dict(),
+            "history": history,
+            "state": state,
+            "beta": None if model.projection is None else model.projection.beta,
+        }
+
     bar = tqdm(
-        total=max_iter,
-        initial=start,
-        disable=not progress,
+        total=problem.max_iter,
+        initial=it,
+        disable=not settings.progress,
         file=sys.stderr,
         desc=problem.name,
         leave=False,
     )
-    it = start
     iter_times = []
-    while it < max_iter and not converged:
-        t0 = time.perf_counter()
-        evals: list = []
-        opt.step(_closure(model, x, problem, state, evals))
-        it += 1
-        ev = evals[0]  # the evaluation at the design the step started from
-        change = opt.last["change"]
-        history["compliance"].append(float(ev["compliance"]))
-        history["volume_fraction"].append(float(ev["volume"]) / n)
-        history["change"].append(change)
-        if "case_compliance" in history:
-            history["case_compliance"].append(ev["cases"].tolist())
-        beta_moved = model.projection.update(change) if model.projection is not None else False
-        converged = change <= problem.tol and not beta_moved
-        if model.projection is not None:
-            converged = converged and model.projection.converged
-        iter_times.append(time.perf_counter() - t0)
-        bar.update(1)
-        bar.set_postfix(c=f"{history['compliance'][-1]:.5g}", ch=f"{change:.3f}", refresh=False)
-        if callback is not None:
-            callback(it, ev["x_phys"], {"change": change, "compliance": history["compliance"][-1]})
-        if checkpoint_every and (it % checkpoint_every == 0 or converged or it == max_iter):
-            _save_checkpoint(
-                ckpt,
-                {
-                    "problem": problem.to_dict(),
-                    "x": x.detach().clone(),
-                    "optimizer": opt.state_dict(),
-                    "history": history,
-                    "state": state,
-                    "iteration": it,
-                    "elapsed_s": elapsed + time.perf_counter() - t_start,
-                    "beta": None if model.projection is None else model.projection.beta,
-                },
-            )
+    with ckpt.guard():
+        while it < problem.max_iter and not converged:
+            t0 = time.perf_counter()
+            evals: list = []
+            opt.step(_closure(model, x, problem, state, evals))
+            it += 1
+            ev = evals[0]  # the evaluation at the design the step started from
+            change = opt.last["change"]
+            history["compliance"].append(float(ev["compliance"]))
+            history["volume_fraction"].append(float(ev["volume"]) / n)
+            history["change"].append(change)
+            if "case_compliance" in history:
+                history["case_compliance"].append(ev["cases"].tolist())
+            beta_moved = model.projection.update(change) if model.projection is not None else False
+            converged = change <= problem.tol and not beta_moved
+            if model.projection is not None:
+                converged = converged and model.projection.converged
+            iter_times.append(time.perf_counter() - t0)
+            bar.update(1)
+            bar.set_postfix(c=f"{history['compliance'][-1]:.5g}", ch=f"{change:.3f}", refresh=False)
+            if callback is not None:
+                info = {"change": change, "compliance": history["compliance"][-1]}
+                callback(it, ev["x_phys"], info)
+            ckpt.step(it, snapshot, last=converged or it == problem.max_iter)
     bar.close()
     with torch.no_grad():
         x_phys, _ = model.physical(x)
     shape = tuple(problem.shape)
-    density = x_phys.detach().cpu().numpy().reshape(shape)
-    total = elapsed + time.perf_counter() - t_start
-    summary = {
-        "compliance": history["compliance"][-1] if history["compliance"] else None,
-        "volume_fraction": float(density.mean()),
-        "iterations": it,
-        "converged": converged,
-        "n_cells": n,
-        "n_design_variables": model.n_vars,
-    }
-    settings = {
-        "optimizer": problem.optimizer,
-        "move": problem.move,
-        "filter": problem.filter,
-        "rmin": problem.rmin,
-        "backend": backend,
-        "device": str(model.grid.device),
-        "max_iter": max_iter,
-        "tol": problem.tol,
-        "checkpoint_every": checkpoint_every,
-    }
-    timings = {
-        "total_s": total,
-        "per_iteration_s": float(np.mean(iter_times)) if iter_times else None,
-    }
-    result = Result(
-        design="compliance",
-        density=density,
+    to_grid = lambda t: t.detach().cpu().numpy().reshape(shape)
+    result = ComplianceResult(
+        problem=problem,
+        settings=settings,
+        density=to_grid(x_phys),
+        history=history,
+        iterations=it,
+        converged=converged,
+        timings={
+            "total_s": ckpt.elapsed,
+            "per_iteration_s": float(np.mean(iter_times)) if iter_times else None,
+        },
+        anchors=to_grid(model.anchors()),
+        passive_solid=to_grid(model.passive_solid),
+        passive_void=to_grid(model.passive_void),
         cell_size=model.grid.cell_size,
         origin=model.grid.origin,
-        problem=problem.to_dict(),
-        settings=settings,
-        summary=summary,
-        history=history,
-        timings=timings,
-        seed=None,
-        anchors=model.anchors().cpu().numpy().reshape(shape),
-        passive_solid=model.passive_solid.cpu().numpy().reshape(shape),
-        passive_void=model.passive_void.cpu().numpy().reshape(shape),
+        n_design_variables=model.n_vars,
+        resumed_from=ckpt.resumed_from,
     )
-    if out is not None:
-        write_result(out, result)
-        if plot:
-            plot_convergence(result, out / "convergence.png")
-            plot_design(result, out / "design.png")
-        result = dataclasses.replace(result, path=out)
-    return result
+    if out is None:
+        return result
+    files = save(result, out)
+    return dataclasses.replace(result, path=out, files=files)
 
 
-def _figure_bytes(fig) -> bytes:
-    import matplotlib.pyplot as plt
+def _output_dir(out) -> Path | None:
+    if out is None:
+        return None
+    out = Path(out)
+    if out.exists() and not out.is_dir():
+        raise TorchFEMError(f"output path {str(out)!r} exists and is not a directory")
+    out.mkdir(parents=True, exist_ok=True)
+    return out
 
+
+def _png(fig) -> bytes:
     buf = io.BytesIO()
     fig.savefig(buf, format="png", dpi=110, bbox_inches="tight")
-    plt.close(fig)
     return buf.getvalue()
 
 
-def plot_convergence(result: Result, path) -> Path:
-    """Compliance and volume fraction per iteration, as a PNG at ``path``."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+def convergence_png(result: ComplianceResult) -> bytes:
+    """Compliance and volume fraction per iteration, as PNG bytes."""
+    from matplotlib.figure import Figure
 
     h = result.history
     it = np.arange(1, len(h["compliance"]) + 1)
-    fig, ax = plt.subplots(figsize=(6, 3.2))
+    fig = Figure(figsize=(6, 3.2))
+    ax = fig.subplots()
     ax.plot(it, h["compliance"], color="C0")
     ax.set_xlabel("iteration")
     ax.set_ylabel("compliance", color="C0")
@@ -259,20 +304,19 @@ def plot_convergence(result: Result, path) -> Path:
     ax2 = ax.twinx()
     ax2.plot(it, h["volume_fraction"], color="C1")
     ax2.set_ylabel("volume fraction", color="C1")
-    ax.set_title(f"{result.problem.get('name', '')}: c = {result.summary['compliance']:.5g}")
-    return write_atomic(path, _figure_bytes(fig))
+    c = result.summary()["compliance"]
+    ax.set_title(f"{result.problem.name}: c = {c:.5g}" if c is not None else result.problem.name)
+    return _png(fig)
 
 
-def plot_design(result: Result, path) -> Path:
-    """The density as a grey image (2D), or its mean through z (3D), as a PNG at ``path``."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+def design_png(result: ComplianceResult) -> bytes:
+    """The density as a grey image (2D), or its mean through z (3D), as PNG bytes."""
+    from matplotlib.figure import Figure
 
     d = result.density if result.density.ndim == 2 else result.density.mean(axis=2)
     nx, ny = d.shape
-    fig, ax = plt.subplots(figsize=(min(12, 6 * nx / max(ny, 1)), 6 * min(1, ny / nx) + 0.5))
+    fig = Figure(figsize=(min(12, 6 * nx / max(ny, 1)), 6 * min(1, ny / nx) + 0.5))
+    ax = fig.subplots()
     ax.imshow(d.T, origin="lower", cmap="gray_r", vmin=0, vmax=1, interpolation="nearest")
     ax.set_axis_off()
-    return write_atomic(path, _figure_bytes(fig))
+    return _png(fig)

@@ -22,6 +22,5 @@ problems = {
 }
 for name, problem in problems.items():
     result = run(problem, out=out / name)
-    print(
-        f"{name}: {result.summary['iterations']} iterations, c = {result.summary['compliance']:.4f}"
-    )
+    summary = result.summary()
+    print(f"{name}: {summary['iterations']} iterations, c = {summary['compliance']:.4f}")

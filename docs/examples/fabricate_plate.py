@@ -14,7 +14,7 @@ import os
 from pathlib import Path
 
 import fabrication
-from designs.compliance import run
+from designs.compliance import Settings, run
 from designs.compliance.problems import mbb
 
 parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
@@ -27,7 +27,7 @@ out.mkdir(parents=True, exist_ok=True)
 
 # 1. optimize (the design side) and write the result directory
 nelx, nely, iters = (48, 16, 30) if small else (120, 40, 100)
-run(mbb(nelx, nely), out=out / "result", max_iter=iters, progress=not small, plot=False)
+run(mbb(nelx, nely, max_iter=iters), Settings(progress=not small, plot=False), out=out / "result")
 
 # 2. read it back (the fabrication side knows only the directory format)
 result = fabrication.read_result(out / "result")

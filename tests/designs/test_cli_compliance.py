@@ -37,8 +37,8 @@ def test_cli_config_and_3d(tmp_path, capsys):
 @pytest.mark.parametrize(
     "args, message",
     [
-        (["--problem", "tower"], "unknown problem 'tower'"),
-        (["--volfrac", "1.5"], "volfrac must be in"),
+        (["--problem", "tower"], "invalid choice: 'tower' (choose from 'mbb', 'cantilever'"),
+        (["--volfrac", "1.5"], "volfrac = 1.5: Input should be less than or equal to 1"),
         (["--config", "missing.toml"], "does not exist"),
     ],
 )

@@ -11,6 +11,7 @@ from designs.compliance import (
     ComplianceModel,
     Load,
     Problem,
+    Settings,
     Support,
     bridge,
     builtin,
@@ -21,22 +22,24 @@ from designs.compliance import (
 )
 from torchfem import Elasticity, Grid, Isotropic, TorchFEMError
 
+QUIET = Settings(progress=False, plot=False)
+
 
 def test_passive_regions_stay_fixed():
-    r = run(lbracket(20, 20), progress=False, max_iter=8, plot=False)
+    r = run(lbracket(20, 20).replace(max_iter=8), QUIET)
     void = np.zeros((20, 20), bool)
     void[8:, 8:] = True
     assert np.all(r.density[void] == 0.0)
     assert np.array_equal(r.passive_void, void)
     assert r.density[~void].max() > 0.5
-    b = run(bridge(24, 8), progress=False, max_iter=8, plot=False)
+    b = run(bridge(24, 8).replace(max_iter=8), QUIET)
     assert np.all(b.density[:, -1] == 1.0) and b.passive_solid[:, -1].all()
 
 
 def test_symmetry_reduction_is_exact_and_matches_the_full_run():
-    half = run(bridge(24, 8, symmetry=["x"]), progress=False, max_iter=12, plot=False)
-    full = run(bridge(24, 8), progress=False, max_iter=12, plot=False)
-    assert half.summary["n_design_variables"] == 12 * 7  # the deck row is passive
+    half = run(bridge(24, 8, symmetry=["x"]).replace(max_iter=12), QUIET)
+    full = run(bridge(24, 8).replace(max_iter=12), QUIET)
+    assert half.summary()["n_design_variables"] == 12 * 7  # the deck row is passive
     np.testing.assert_allclose(half.density, half.density[::-1], rtol=0, atol=1e-14)
     # the symmetric full problem stays symmetric to round-off and follows the same path
     np.testing.assert_allclose(full.density, full.density[::-1], atol=1e-9)
@@ -53,9 +56,9 @@ def test_quarter_symmetry_3d():
         filter="density",
         volfrac=0.3,
     )
-    r = run(p, progress=False, max_iter=3, plot=False)
+    r = run(p.replace(max_iter=3), QUIET)
     d = r.density
-    assert r.summary["n_design_variables"] == 3 * 4 * 3
+    assert r.summary()["n_design_variables"] == 3 * 4 * 3
     np.testing.assert_allclose(d, d[::-1], rtol=0, atol=1e-14)
     np.testing.assert_allclose(d, d[:, :, ::-1], rtol=0, atol=1e-14)
 
@@ -89,7 +92,7 @@ def test_self_weight_gradient_gradcheck():
 
 
 def test_self_weight_run_respects_both_volume_bounds():
-    r = run(self_weight_problem(max_iter=7), progress=False, plot=False)
+    r = run(self_weight_problem(max_iter=7), QUIET)
     v = r.history["volume_fraction"][-1]
     assert 0.2 - 1e-4 <= v <= 0.6 + 1e-4
     assert r.history["compliance"][-1] < r.history["compliance"][0]
@@ -117,7 +120,7 @@ def test_load_cases_sum_of_separate_compliances():
         refs.append(float(el.solve(E).compliance()))
     np.testing.assert_allclose(ev["cases"], refs, rtol=1e-12)
     assert float(ev["compliance"]) == pytest.approx(refs[0] + 2 * refs[1], rel=1e-12)
-    r = run(p, progress=False, max_iter=3, plot=False)
+    r = run(p.replace(max_iter=3), QUIET)
     assert np.array(r.history["case_compliance"]).shape == (3, 2)
 
 
@@ -125,12 +128,12 @@ def test_supports_and_loads_from_masks(tmp_path):
     nodes = np.zeros((13, 5), bool)
     nodes[0, :] = True
     np.save(tmp_path / "support.npy", nodes)
-    by_box = run(cantilever(12, 4), progress=False, max_iter=4, plot=False)
+    by_box = run(cantilever(12, 4).replace(max_iter=4), QUIET)
     by_mask = run(
-        cantilever(12, 4, supports=[Support(mask=str(tmp_path / "support.npy"), dofs="xy")]),
-        progress=False,
-        max_iter=4,
-        plot=False,
+        cantilever(
+            12, 4, supports=[Support(mask=str(tmp_path / "support.npy"), dofs="xy")], max_iter=4
+        ),
+        QUIET,
     )
     np.testing.assert_allclose(by_mask.history["compliance"], by_box.history["compliance"])
     # a cell mask fixes every node of the masked cells: a support that follows a drawn region
@@ -178,7 +181,7 @@ value = 1.0
     assert b.optimizer == "mma" and b.passive[0].value == 1.0 and b.supports[1].dofs == "y"
     assert Problem.from_dict(b.to_dict()) == b
     (tmp_path / "c.toml").write_text("volfrac = 0.4\nvolume = 3\n")
-    with pytest.raises(TorchFEMError, match="unknown problem keys"):
+    with pytest.raises(TorchFEMError, match="unknown key .volume.; valid keys: name, shape"):
         Problem.from_toml(tmp_path / "c.toml")
     (tmp_path / "d.toml").write_text("volfrac = [\n")
     with pytest.raises(TorchFEMError, match="not valid TOML"):
@@ -189,7 +192,7 @@ value = 1.0
     "change, message",
     [
         ({"volfrac": 1.5}, "volfrac"),
-        ({"filter": "gauss"}, "filter must be"),
+        ({"filter": "gauss"}, "filter = .gauss.: Input should be .sensitivity., .density. or"),
         ({"vmin": 0.1}, "OC handles one volume bound"),
         ({"supports": []}, "no supports"),
         ({"symmetry": ["z"]}, "symmetry axes"),
@@ -209,22 +212,23 @@ def test_impossible_volume_with_passive_cells():
 @pytest.mark.parametrize("optimizer", ["oc", "mma"])
 def test_checkpoint_and_resume(tmp_path, optimizer):
     p = mbb(24, 8, optimizer=optimizer)
-    straight = run(p, progress=False, max_iter=8, plot=False)
+    straight = run(p.replace(max_iter=8), QUIET)
     out = tmp_path / "run"
-    first = run(p, out=out, progress=False, max_iter=4, checkpoint_every=2, plot=False)
-    assert first.summary["iterations"] == 4 and (out / "checkpoint.pt").is_file()
-    resumed = run(p, out=out, progress=False, max_iter=8, checkpoint_every=2, resume=True)
-    assert resumed.summary["iterations"] == 8
+    every2 = Settings(progress=False, plot=False, checkpoint_every=2)
+    first = run(p.replace(max_iter=4), every2, out=out)
+    assert first.summary()["iterations"] == 4 and (out / "checkpoint.pt").is_file()
+    resumed = run(p.replace(max_iter=8), every2, out=out, resume=True)
+    assert resumed.summary()["iterations"] == 8
     # same process, same thread count, and every iteration assembles K through the same scale
     # map (``scale_map = "always"``): the resumed run repeats the straight one bit for bit
     np.testing.assert_array_equal(resumed.history["compliance"], straight.history["compliance"])
     np.testing.assert_array_equal(resumed.density, straight.density)
     with pytest.raises(TorchFEMError, match="different problem"):
-        run(mbb(24, 8, volfrac=0.3), out=out, progress=False, resume=True)
+        run(mbb(24, 8, volfrac=0.3), QUIET, out=out, resume=True)
 
 
 def test_result_directory(tmp_path):
-    r = run(mbb(20, 6), out=tmp_path / "res", progress=False, max_iter=3)
+    r = run(mbb(20, 6, max_iter=3), Settings(progress=False), out=tmp_path / "res")
     meta = json.loads((tmp_path / "res" / "result.json").read_text())
     assert meta["format_version"] == 1 and meta["design"] == "compliance"
     assert meta["summary"]["iterations"] == 3 and len(meta["history"]["compliance"]) == 3
@@ -252,7 +256,7 @@ def test_builtins_3d_build():
 
 def test_heaviside_continuation_with_mma():
     p = mbb(20, 6, filter="density", heaviside=True, optimizer="mma", beta_every=3, beta_max=4.0)
-    r = run(p, progress=False, max_iter=9, plot=False)
+    r = run(p.replace(max_iter=9), QUIET)
     assert r.history["volume_fraction"][-1] <= 0.5 + 1e-3
     assert r.history["compliance"][-1] < r.history["compliance"][0]
-    assert not r.summary["converged"]  # beta was still rising: no early stop
+    assert not r.summary()["converged"]  # beta was still rising: no early stop

@@ -11,7 +11,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from designs.compliance import cantilever, run
+from designs.compliance import Settings, cantilever, run
+
+QUIET = Settings(progress=False, plot=False)
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[2] / "benchmarks"))
 from top3d_numpy import top3d  # noqa: E402
@@ -36,7 +38,7 @@ def test_top3d_element_matches_ours():
 
 def test_small_cantilever_matches_top3d():
     shape = (16, 6, 3)
-    ours = run(cantilever(*shape), progress=False, max_iter=15, plot=False)
+    ours = run(cantilever(*shape).replace(max_iter=15), QUIET)
     x3d, ref = top3d(*shape, 0.3, 3.0, 1.5, maxloop=15, solve=pypardiso.spsolve)
     np.testing.assert_allclose(ours.history["compliance"], ref["compliance"], rtol=1e-7)
     np.testing.assert_allclose(as_top3d_layout(ours.density), x3d, atol=1e-6)
@@ -51,13 +53,13 @@ def test_top3d_cantilever_60x20x4():
     final compliances 2412.3-2418.1 (0.25 % apart). So the test holds what does not depend on
     round-off: the early history, the whole history to 1 % (0.38 % measured), the final
     compliance to 0.5 % and the same thresholded design (0.7-1 % of cells differ, measured)."""
-    ours = run(cantilever(60, 20, 4), progress=False, plot=False)
+    ours = run(cantilever(60, 20, 4), QUIET)
     x3d, ref = top3d(60, 20, 4, 0.3, 3.0, 1.5, solve=pypardiso.spsolve)
     history, ref_history = ours.history["compliance"], ref["compliance"]
     np.testing.assert_allclose(history[:40], ref_history[:40], rtol=1e-9)
     k = min(len(history), len(ref_history))
     np.testing.assert_allclose(history[:k], ref_history[:k], rtol=1e-2)
-    assert ours.summary["compliance"] == pytest.approx(ref_history[-1], rel=5e-3)
+    assert ours.summary()["compliance"] == pytest.approx(ref_history[-1], rel=5e-3)
     ours_x = as_top3d_layout(ours.density)
     assert np.mean((ours_x > 0.5) != (x3d > 0.5)) <= 0.03
     assert np.mean(np.abs(ours_x - x3d)) <= 0.03

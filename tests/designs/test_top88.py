@@ -12,7 +12,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from designs.compliance import mbb, run
+from designs.compliance import Settings, mbb, run
+
+QUIET = Settings(progress=False, plot=False)
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[2] / "benchmarks"))
 from top88_numpy import top88  # noqa: E402
@@ -28,7 +30,7 @@ def as_top88_layout(density):
 @pytest.mark.parametrize("filt", ["sensitivity", "density"])
 def test_first_iterations_match_top88(filt):
     n = 25
-    ours = run(mbb(60, 20, filter=filt), progress=False, max_iter=n, plot=False)
+    ours = run(mbb(60, 20, filter=filt).replace(max_iter=n), QUIET)
     x88, ref = top88(60, 20, 0.5, 3.0, 1.5, FT[filt], max_iter=n)
     np.testing.assert_allclose(ours.history["compliance"], ref["compliance"], rtol=1e-7)
     np.testing.assert_allclose(ours.history["change"], ref["change"], rtol=1e-6, atol=1e-9)
@@ -41,11 +43,11 @@ def test_first_iterations_match_top88(filt):
     [("sensitivity", 94, 203.1925), ("density", 127, 218.8032)],
 )
 def test_full_run_matches_top88(filt, iterations, compliance):
-    ours = run(mbb(60, 20, filter=filt), progress=False, plot=False)
+    ours = run(mbb(60, 20, filter=filt), QUIET)
     x88, ref = top88(60, 20, 0.5, 3.0, 1.5, FT[filt])
-    assert ours.summary["iterations"] == len(ref["compliance"]) == iterations
-    assert ours.summary["converged"]
-    c = ours.summary["compliance"]
+    assert ours.summary()["iterations"] == len(ref["compliance"]) == iterations
+    assert ours.summary()["converged"]
+    c = ours.summary()["compliance"]
     assert c == pytest.approx(ref["compliance"][-1], rel=1e-6)
     assert f"{c:.4f}" == f"{compliance:.4f}"
     np.testing.assert_allclose(as_top88_layout(ours.density), x88, atol=1e-5)

@@ -1,5 +1,6 @@
 """Mesh files: round trips through every supported format keeping node numbers, clear errors,
-and a VTK file from another code (pyvista's hexbeam.vtk) read and solved."""
+no side effects on meshio or the process, and a VTK file from another code (pyvista's
+hexbeam.vtk) read and solved."""
 
 import os
 
@@ -45,6 +46,8 @@ FORMATS = {
     "medit": (".mesh", None),
 }
 MEDIT_TYPES = ("hexahedron", "tetra", "wedge", "quad")
+# meshio 5.3 cannot hold wedge15 cells (nschloe/meshio#1505): VTK writes and reads them
+VTK_ONLY = {"wedge15": ("vtu", "vtk")}
 
 
 @pytest.mark.parametrize("fmt", sorted(FORMATS))
@@ -53,16 +56,81 @@ def test_round_trip_keeps_nodes_and_cells(tmp_path, fmt, kind):
     suffix, file_format = FORMATS[fmt]
     mesh = shuffled(meshes()[kind])
     path = tmp_path / f"m{suffix}"
-    if fmt == "medit" and kind not in MEDIT_TYPES:
-        with pytest.raises(TorchFEMError, match="cannot store"):
+    if (fmt == "medit" and kind not in MEDIT_TYPES) or fmt not in VTK_ONLY.get(kind, (fmt,)):
+        with pytest.raises(TorchFEMError, match=f"cannot store '{kind}' cells"):
             write_mesh(path, mesh, file_format=file_format)
+        assert os.listdir(tmp_path) == []
         return
-    write_mesh(path, mesh, file_format=file_format)
+    assert write_mesh(path, mesh, file_format=file_format) == path
     back = read_mesh(path)
     assert back.cell_type == mesh.cell_type
     assert torch.equal(back.cells, mesh.cells)
     np.testing.assert_allclose(back.nodes.numpy(), mesh.nodes.numpy(), rtol=1e-14, atol=1e-15)
-    assert not list(tmp_path.glob("tmp*")), "the temporary file was left behind"
+    assert os.listdir(tmp_path) == [path.name], "a temporary file was left behind"
+    assert os.stat(path).st_mode & 0o777 == 0o666 & ~_umask()
+
+
+def _umask():
+    mask = os.umask(0)
+    os.umask(mask)
+    return mask
+
+
+@pytest.mark.parametrize("suffix", [".vtu", ".vtk"])
+@pytest.mark.parametrize("kind", ["hexahedron", "tetra", "tetra10", "wedge", "wedge15"])
+def test_vtk_files_hold_positive_cells_in_vtk_order(tmp_path, kind, suffix):
+    """VTK itself reads the files and measures every cell's volume as the mesh does: the node
+    orders are VTK's. For wedges VTK's bottom triangle faces the other way than ours (and
+    gmsh's), so their corners 1, 2 and 4, 5 are swapped in the file; unswapped, VTK's volumes
+    come out negative (as in meshio's wedge15 files)."""
+    pv = pytest.importorskip("pyvista")
+    mesh = meshes()[kind]
+    path = tmp_path / f"m{suffix}"
+    write_mesh(path, mesh, point_data={"u": mesh.nodes * 2.0}, cell_data={"s": mesh.volumes()})
+    grid = pv.read(path)
+    vtk_volumes = grid.compute_cell_sizes(length=False, area=False)["Volume"]
+    np.testing.assert_allclose(vtk_volumes, mesh.volumes().numpy(), rtol=1e-12)
+    assert float(mesh.volumes().sum()) == pytest.approx(1.0 * 0.8 * 0.3, rel=1e-12)
+    (cells,) = grid.cells_dict.values()
+    swap = {
+        "wedge": [0, 2, 1, 3, 5, 4],
+        "wedge15": [0, 2, 1, 3, 5, 4, 8, 7, 6, 11, 10, 9, 12, 14, 13],
+    }
+    np.testing.assert_array_equal(cells, mesh.cells[:, swap.get(kind, slice(None))])
+    np.testing.assert_array_equal(grid.point_data["u"], 2.0 * mesh.nodes.numpy())
+    np.testing.assert_array_equal(grid.cell_data["s"], mesh.volumes().numpy())
+
+
+def test_meshio_and_stdout_are_left_alone(tmp_path, capfd):
+    """Reading and writing change nothing outside the call: meshio's cell table is as it was,
+    and nothing is printed on stdout (``--json`` output stays one object), even for a file no
+    reader accepts (``meshio.read`` would print there and call ``sys.exit``)."""
+    import sys
+
+    from meshio import _mesh
+
+    table = dict(_mesh.topological_dimension)
+    stdout = sys.stdout
+    for kind, mesh in meshes().items():
+        write_mesh(tmp_path / f"{kind}.vtu", mesh)
+        assert read_mesh(tmp_path / f"{kind}.vtu").cell_type == kind
+    bad = tmp_path / "bad.msh"
+    bad.write_text("$MeshFormat\nnot a mesh\n")
+    with pytest.raises(TorchFEMError, match="cannot read mesh"):
+        read_mesh(bad)
+    assert _mesh.topological_dimension == table
+    assert sys.stdout is stdout
+    assert capfd.readouterr().out == ""
+
+
+def test_wedge15_in_a_format_meshio_cannot_read_is_a_clear_error(tmp_path):
+    """An Abaqus file of one C3D15 wedge: meshio 5.3 fails on the cell type; the message says
+    why and what to use."""
+    nodes = "\n".join(f"{i + 1}, {i * 0.1}, {i % 3 * 0.2}, {i % 5 * 0.3}" for i in range(15))
+    elems = ", ".join(str(i + 1) for i in range(15))
+    (tmp_path / "w.inp").write_text(f"*NODE\n{nodes}\n*ELEMENT, TYPE=C3D15\n1, {elems}\n")
+    with pytest.raises(TorchFEMError, match=r"cannot hold wedge15 cells.*\.vtu or \.vtk"):
+        read_mesh(tmp_path / "w.inp")
 
 
 def test_gmsh_versions(tmp_path):
@@ -111,8 +179,12 @@ def test_errors(tmp_path):
     mesh = meshes()["hexahedron"]
     with pytest.raises(TorchFEMError, match="unknown mesh file suffix"):
         write_mesh(tmp_path / "m.nosuchformat", mesh)
-    with pytest.raises(FileNotFoundError, match="folder does not exist"):
+    with pytest.raises(TorchFEMError, match="folder .* does not exist"):
         write_mesh(tmp_path / "no" / "m.vtu", mesh)
+    unknown = tmp_path / "m.nosuchformat"
+    unknown.write_text("x")
+    with pytest.raises(TorchFEMError, match="unknown mesh file suffix"):
+        read_mesh(unknown)
     # two solid cell types in one file
     w = hex_to_wedge(mesh)
     mixed = meshio.Mesh(

@@ -308,7 +308,7 @@ class _ScaledValues(torch.autograd.Function):
         ctx.Ke0, ctx.assembler = Ke0, assembler
         with warnings.catch_warnings():
             warnings.simplefilter("ignore", UserWarning)
-            return (fmap @ scale.unsqueeze(1)).squeeze(1)
+            return torch.mv(fmap, scale)  # the CSR mat-vec kernel, not a sparse-dense matmul
 
     @staticmethod
     def backward(ctx, g):

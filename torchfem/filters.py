@@ -1,4 +1,4 @@
-"""Filters and projections of density-based topology optimization on a :class:`~torchfem.Grid`.
+"""Filters and projections of density-based topology optimization.
 
 * :class:`DensityFilter` — ``x̃ = H x / Hs`` (Bruns & Tortorelli 2001; Bourdin 2001).
 * :class:`SensitivityFilter` — Sigmund's (1997) filtered sensitivities. It leaves the densities
@@ -10,23 +10,31 @@
   2011) with β continuation.
 
 ``H`` holds the cone weights ``H_ij = max(0, r_min − |c_i − c_j|)`` between cell centres (in model
-units), restricted to cells inside the grid, and ``Hs_i = Σ_j H_ij``: cells near the boundary are
-normalized by their own (smaller) weight sum, exactly as top88/top3d do. ``H`` is symmetric, so
-each filter's transpose is ``Hᵀ = H``.
-The filters apply ``H`` as a zero-padded convolution with the stencil of :func:`cone_kernel`
-(the same numbers as the sparse matrix of :func:`cone_weights`). All operators work on CPU or
-CUDA tensors of shape ``(n_cells,)`` or ``grid.shape`` (C order, indexed ``[ix, iy(, iz)]``).
+units) and ``Hs_i = Σ_j H_ij``: cells near the boundary are normalized by their own (smaller)
+weight sum, exactly as top88/top3d do. ``H`` is symmetric, so each filter's transpose is
+``Hᵀ = H``. The cells are those of
+
+* a :class:`~torchfem.Grid`: ``H`` is applied as a zero-padded convolution with the stencil of
+  :func:`cone_kernel` (the same numbers as the sparse matrix of :func:`cone_weights`), on
+  tensors of shape ``(n_cells,)`` or ``grid.shape`` (C order, indexed ``[ix, iy(, iz)]``);
+* any :class:`~torchfem.Mesh`, or an ``(n, dim)`` tensor of cell centres: ``H`` is a sparse
+  matrix of the pairs closer than ``r_min`` (found with a k-d tree);
+* or any symmetric non-negative sparse ``H`` of the user's (:meth:`DensityFilter.from_weights`).
+
+The stencil or matrix and ``Hs`` are buffers of the module: ``.to(device)``, ``.to(dtype)`` and
+``state_dict()`` treat them as they treat any module's buffers.
 """
 
 from __future__ import annotations
 
 import itertools
 import math
+import warnings
 
 import torch
 
 from .errors import TorchFEMError
-from .mesh import Grid
+from .mesh import Grid, Mesh
 
 __all__ = [
     "DensityFilter",
@@ -38,12 +46,13 @@ __all__ = [
 ]
 
 
-def cone_weights(grid: Grid, r_min: float):
-    """Cone filter weights on a grid.
+def cone_weights(grid, r_min: float):
+    """Cone filter weights between cell centres.
 
     Parameters
     ----------
-    grid : the design grid.
+    grid : the design :class:`~torchfem.Grid`, any :class:`~torchfem.Mesh` (its cell
+        centroids), or an (n, dim) tensor of cell centres.
     r_min : filter radius in model units (cells for ``cell_size = 1``), > 0.
 
     Returns
@@ -56,11 +65,13 @@ def cone_weights(grid: Grid, r_min: float):
     >>> H, Hs = cone_weights(Grid((3, 1)), 1.5)
     >>> H.to_dense().tolist()
     [[1.5, 0.5, 0.0], [0.5, 1.5, 0.5], [0.0, 0.5, 1.5]]
+    >>> H, Hs = cone_weights(torch.tensor([[0.0, 0.0], [1.0, 0.0], [0.0, 0.5]]), 1.0)
+    >>> H.to_dense().tolist(), Hs.tolist()
+    ([[1.0, 0.0, 0.5], [0.0, 1.0, 0.0], [0.5, 0.0, 1.0]], [1.5, 1.0, 1.5])
     """
+    _check_radius(r_min)
     if not isinstance(grid, Grid):
-        raise TorchFEMError(f"filters need a structured Grid, got {type(grid).__name__}")
-    if not (isinstance(r_min, int | float) and math.isfinite(r_min) and r_min > 0):
-        raise TorchFEMError(f"r_min must be a positive number, got {r_min!r}")
+        return _sparse_cone(_centres(grid), r_min)
     shape, h, dev = grid.shape, grid.cell_size, grid.device
     ids = torch.arange(grid.n_cells, device=dev).reshape(shape)
     reach = _reach(grid, r_min)
@@ -80,16 +91,61 @@ def cone_weights(grid: Grid, r_min: float):
     H = torch.sparse_coo_tensor(
         index, torch.cat(vals), (grid.n_cells,) * 2, check_invariants=False
     ).coalesce()
-    Hs = torch.zeros(grid.n_cells, dtype=grid.dtype, device=dev).index_add_(
+    return H, _row_sums(H)
+
+
+def _check_radius(r_min) -> None:
+    if not (isinstance(r_min, int | float) and math.isfinite(r_min) and r_min > 0):
+        raise TorchFEMError(f"r_min must be a positive number, got {r_min!r}")
+
+
+def _centres(cells) -> torch.Tensor:
+    """(n, dim) cell centres of a Mesh, or the given tensor after checking it."""
+    if isinstance(cells, Mesh):
+        return cells.centroids()
+    if not isinstance(cells, torch.Tensor):
+        raise TorchFEMError(
+            f"filters need a Grid, a Mesh or an (n, dim) tensor of cell centres, "
+            f"got {type(cells).__name__}"
+        )
+    if cells.dim() != 2 or len(cells) == 0 or not torch.is_floating_point(cells):
+        raise TorchFEMError(
+            f"cell centres must be a non-empty floating (n, dim) tensor, got {cells.dtype} "
+            f"{tuple(cells.shape)}"
+        )
+    if not bool(torch.isfinite(cells).all()):
+        raise TorchFEMError("cell centres contain NaN or inf")
+    return cells
+
+
+def _sparse_cone(centres: torch.Tensor, r_min: float):
+    """Cone weights of the pairs of ``centres`` closer than ``r_min`` (k-d tree), both orders
+    of each pair and the diagonal: exactly symmetric; coincident centres get weight r_min."""
+    from scipy.spatial import cKDTree
+
+    c = centres.detach()
+    pairs = cKDTree(c.cpu().numpy()).query_pairs(r_min, output_type="ndarray")
+    i, j = torch.as_tensor(pairs, dtype=torch.long, device=c.device).reshape(-1, 2).T
+    w = r_min - (c[i] - c[j]).norm(dim=1)
+    keep = w > 0
+    i, j, w = i[keep], j[keep], w[keep]
+    n = len(c)
+    diag = torch.arange(n, device=c.device)
+    index = torch.stack([torch.cat([i, j, diag]), torch.cat([j, i, diag])])
+    values = torch.cat([w, w, torch.full((n,), float(r_min), dtype=c.dtype, device=c.device)])
+    H = torch.sparse_coo_tensor(index, values, (n, n), check_invariants=False).coalesce()
+    return H, _row_sums(H)
+
+
+def _row_sums(H: torch.Tensor) -> torch.Tensor:
+    return torch.zeros(H.shape[0], dtype=H.dtype, device=H.device).index_add_(
         0, H.indices()[0], H.values()
     )
-    return H, Hs
 
 
 def cone_kernel(grid: Grid, r_min: float) -> torch.Tensor:
     """The cone weights as a dense stencil of shape ``(2 r_x + 1, 2 r_y + 1[, 2 r_z + 1])``."""
-    if not (isinstance(r_min, int | float) and math.isfinite(r_min) and r_min > 0):
-        raise TorchFEMError(f"r_min must be a positive number, got {r_min!r}")
+    _check_radius(r_min)
     axes = [
         torch.arange(-r, r + 1, dtype=grid.dtype, device=grid.device) * hh
         for r, hh in zip(_reach(grid, r_min), grid.cell_size, strict=True)
@@ -109,26 +165,6 @@ def _flat(x: torch.Tensor, n: int) -> torch.Tensor:
     if x.numel() != n:
         raise TorchFEMError(f"expected {n} cell values, got a tensor of shape {tuple(x.shape)}")
     return x.reshape(n)
-
-
-class _Stencil:
-    """``v ↦ H v`` as a zero-padded convolution with the cone kernel: cells outside the grid
-    contribute nothing, which is exactly the boundary treatment of the sparse ``H``."""
-
-    def __init__(self, grid: Grid, r_min: float):
-        self.shape = grid.shape
-        self.kernel = cone_kernel(grid, r_min)[None, None]
-        self.pad = tuple(_reach(grid, r_min))
-        self.conv = torch.nn.functional.conv2d if grid.dim == 2 else torch.nn.functional.conv3d
-
-    def __call__(self, v: torch.Tensor) -> torch.Tensor:
-        k = self.kernel.to(v)
-        out = self.conv(v.reshape(1, 1, *self.shape), k, padding=self.pad)
-        return out.reshape(-1)
-
-    def to(self, fn):
-        self.kernel = fn(self.kernel)
-        return self
 
 
 class _Smooth(torch.autograd.Function):
@@ -159,46 +195,117 @@ class _SensitivityHook(torch.autograd.Function):
         return ctx.H(x * g) / ctx.Hs / torch.clamp(x, min=ctx.eps), None, None, None
 
 
-class _GridFilter(torch.nn.Module):
-    def __init__(self, grid: Grid, r_min: float):
-        super().__init__()
-        if not isinstance(grid, Grid):
-            raise TorchFEMError(f"filters need a structured Grid, got {type(grid).__name__}")
-        self.grid = grid
-        self.r_min = float(r_min)
-        self.H = _Stencil(grid, r_min)
-        self.Hs = self.H(torch.ones(grid.n_cells, dtype=grid.dtype, device=grid.device))
+class _Filter(torch.nn.Module):
+    """The weights ``H`` and their row sums ``Hs`` as buffers: on a Grid the convolution stencil
+    ``kernel``, otherwise ``H`` in CSR form (``crow``, ``cols``, ``weights``)."""
 
-    def _apply(self, fn, recurse=True):  # keep the stencil on the module's device
-        self.H.to(fn)
-        self.Hs = fn(self.Hs)
-        return super()._apply(fn, recurse)
+    def __init__(self, grid, r_min: float | None = None, *, weights: torch.Tensor | None = None):
+        super().__init__()
+        if weights is not None:
+            H = _check_weights(weights)
+            self.grid, self.r_min = None, None
+        elif isinstance(grid, Grid):
+            _check_radius(r_min)
+            self.grid, self.r_min = grid, float(r_min)
+            self.pad = tuple(_reach(grid, r_min))
+            self.register_buffer("kernel", cone_kernel(grid, r_min)[None, None])
+            ones = torch.ones(grid.n_cells, dtype=grid.dtype, device=grid.device)
+            self.register_buffer("Hs", self._weigh(ones))
+            return
+        else:
+            _check_radius(r_min)
+            self.grid, self.r_min = None, float(r_min)
+            H = cone_weights(_centres(grid), r_min)[0]
+        with warnings.catch_warnings():  # torch flags sparse CSR as beta
+            warnings.simplefilter("ignore", UserWarning)
+            csr = H.to_sparse_csr()
+        self.register_buffer("crow", csr.crow_indices())
+        self.register_buffer("cols", csr.col_indices())
+        self.register_buffer("weights", csr.values())
+        self.register_buffer("Hs", _row_sums(H))
+
+    @classmethod
+    def from_weights(cls, weights: torch.Tensor, **options):
+        """The filter of a given sparse (or dense) symmetric non-negative (n, n) matrix ``H``
+        of neighbourhood weights (every row with a positive sum); ``options`` as for the
+        constructor (e.g. ``eps``)."""
+        return cls(None, weights=weights, **options)
+
+    @property
+    def n_cells(self) -> int:
+        return self.Hs.shape[0]
+
+    def _weigh(self, v: torch.Tensor) -> torch.Tensor:
+        """``H v`` for (n_cells,) ``v`` (differentiable)."""
+        if self.grid is not None:
+            conv = torch.nn.functional.conv2d if self.grid.dim == 2 else torch.nn.functional.conv3d
+            out = conv(v.reshape(1, 1, *self.grid.shape), self.kernel.to(v), padding=self.pad)
+            return out.reshape(-1)
+        n = self.n_cells
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", UserWarning)
+            H = torch.sparse_csr_tensor(
+                self.crow, self.cols, self.weights.to(v), (n, n), check_invariants=False
+            )
+            return torch.mv(H, v)  # CSR mat-vec: deterministic, differentiable in v
 
     def extra_repr(self) -> str:
-        return f"shape={self.grid.shape}, r_min={self.r_min}"
+        if self.grid is not None:
+            return f"shape={self.grid.shape}, r_min={self.r_min}"
+        radius = "" if self.r_min is None else f", r_min={self.r_min}"
+        return f"n_cells={self.n_cells}, nnz={len(self.weights)}{radius}"
 
 
-class DensityFilter(_GridFilter):
+def _check_weights(H: torch.Tensor) -> torch.Tensor:
+    """``H`` as a coalesced COO tensor, after checking it is square, finite, non-negative,
+    symmetric and has positive row sums."""
+    if not isinstance(H, torch.Tensor) or H.dim() != 2 or H.shape[0] != H.shape[1]:
+        shape = tuple(H.shape) if isinstance(H, torch.Tensor) else type(H).__name__
+        raise TorchFEMError(f"weights must be a square (n, n) tensor, got {shape}")
+    H = (H.to_sparse() if H.layout == torch.strided else H.to_sparse_coo()).coalesce()
+    v = H.values()
+    if not torch.is_floating_point(v) or not bool(torch.isfinite(v).all()) or (v < 0).any():
+        raise TorchFEMError("weights must be finite, non-negative floating-point numbers")
+    if len(v) == 0:
+        raise TorchFEMError("weights have no nonzero entries")
+    diff = (H - H.t()).coalesce().values()
+    asym = float(diff.abs().max()) if len(diff) else 0.0
+    if asym > 1e-12 * float(v.abs().max()):
+        raise TorchFEMError(f"weights must be symmetric (H = Hᵀ), max |H − Hᵀ| = {asym:.3g}")
+    sums = _row_sums(H)
+    if not bool((sums > 0).all()):
+        raise TorchFEMError(
+            f"every cell needs a positive weight sum; row {int(torch.argmin(sums))} sums to 0"
+        )
+    return H
+
+
+class DensityFilter(_Filter):
     """Density filter ``x̃ = H x / Hs`` with cone weights of radius ``r_min``.
 
     Parameters
     ----------
-    grid : the design grid; ``r_min`` in model units.
+    grid : the design :class:`~torchfem.Grid` (stencil), any :class:`~torchfem.Mesh` or an
+        (n, dim) tensor of cell centres (sparse weights); ``r_min`` in model units.
+        :meth:`from_weights` takes a given weight matrix instead.
 
     Examples
     --------
     >>> f = DensityFilter(Grid((3, 1)), 1.5)
     >>> [round(v, 4) for v in f(torch.tensor([1.0, 0.0, 0.0])).tolist()]
     [0.75, 0.2, 0.0]
+    >>> f = DensityFilter(Grid((3, 1)).centroids(), 1.5)          # the same cells, as points
+    >>> [round(v, 4) for v in f(torch.tensor([1.0, 0.0, 0.0], dtype=torch.float64)).tolist()]
+    [0.75, 0.2, 0.0]
     """
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         """Filtered densities, same shape as ``x`` ((n_cells,) or ``grid.shape``)."""
-        y = _Smooth.apply(_flat(x, self.grid.n_cells), self.H, self.Hs)
+        y = _Smooth.apply(_flat(x, self.n_cells), self._weigh, self.Hs)
         return y.reshape(x.shape)
 
 
-class SensitivityFilter(_GridFilter):
+class SensitivityFilter(_Filter):
     """Sigmund's sensitivity filter as an autograd hook.
 
     ``forward(x)`` returns ``x`` unchanged; in the backward pass the incoming gradient ``g`` becomes
@@ -209,23 +316,25 @@ class SensitivityFilter(_GridFilter):
 
     Parameters
     ----------
-    grid : the design grid; ``r_min`` in model units.
+    grid : as for :class:`DensityFilter`; ``r_min`` in model units.
     eps : lower bound on x in the division (top88: 1e-3).
     """
 
-    def __init__(self, grid: Grid, r_min: float, eps: float = 1e-3):
-        super().__init__(grid, r_min)
+    def __init__(self, grid, r_min: float | None = None, eps: float = 1e-3, *, weights=None):
+        super().__init__(grid, r_min, weights=weights)
+        if not (math.isfinite(eps) and eps > 0):
+            raise TorchFEMError(f"eps must be a positive number, got {eps!r}")
         self.eps = float(eps)
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
-        y = _SensitivityHook.apply(_flat(x, self.grid.n_cells), self.H, self.Hs, self.eps)
+        y = _SensitivityHook.apply(_flat(x, self.n_cells), self._weigh, self.Hs, self.eps)
         return y.reshape(x.shape)
 
     def filter_gradient(self, x: torch.Tensor, g: torch.Tensor) -> torch.Tensor:
         """The filtered sensitivity for densities ``x`` and raw gradient ``g`` (same shape)."""
-        n = self.grid.n_cells
+        n = self.n_cells
         xf, gf = _flat(x, n), _flat(g, n)
-        return (self.H(xf * gf) / self.Hs / torch.clamp(xf, min=self.eps)).reshape(x.shape)
+        return (self._weigh(xf * gf) / self.Hs / torch.clamp(xf, min=self.eps)).reshape(x.shape)
 
 
 def heaviside(x: torch.Tensor, beta: float, eta: float = 0.5) -> torch.Tensor:

@@ -161,3 +161,98 @@ def test_stencil_equals_sparse_on_all_offsets():
         H, Hs = cone_weights(grid, r)
         x = torch.rand(grid.n_cells)
         torch.testing.assert_close(DensityFilter(grid, r)(x), (H @ x) / Hs)
+
+
+@pytest.mark.parametrize(
+    "shape, h, r", [((7, 5), 1.0, 1.5), ((6, 4), (0.5, 1.0), 1.3), ((5, 4, 3), 1.0, 2.2)]
+)
+def test_filter_on_cell_centres_equals_the_grid_stencil(shape, h, r):
+    """The same cells given as points: sparse k-d tree weights, the stencil's numbers."""
+    grid = Grid(shape, cell_size=h)
+    centres = grid.centroids()
+    H, Hs = cone_weights(centres, r)
+    ref = brute_force_H(grid, r)
+    torch.testing.assert_close(H.to_dense(), ref, rtol=0, atol=1e-14)
+    torch.testing.assert_close(Hs, ref.sum(1), rtol=0, atol=1e-13)
+    x = torch.rand(grid.n_cells, dtype=torch.float64)
+    on_points, on_grid = DensityFilter(centres, r), DensityFilter(grid, r)
+    torch.testing.assert_close(on_points(x), on_grid(x), rtol=1e-14, atol=1e-15)
+    w = torch.randn(grid.n_cells, dtype=torch.float64)
+    torch.testing.assert_close(
+        SensitivityFilter(centres, r).filter_gradient(x, w),
+        SensitivityFilter(grid, r).filter_gradient(x, w),
+        rtol=1e-13,
+        atol=1e-15,
+    )
+
+
+def test_filters_on_an_unstructured_mesh_and_given_weights():
+    from torchfem import Mesh
+
+    grid = Grid((5, 4, 2))
+    gen = torch.Generator().manual_seed(1)
+    nodes = grid.nodes + 0.2 * (torch.rand(grid.nodes.shape, generator=gen) - 0.5).double()
+    mesh = Mesh(nodes, grid.cells, "hexahedron")
+    c = mesh.centroids()
+    ref = torch.clamp(1.6 - torch.cdist(c, c, compute_mode="donot_use_mm_for_euclid_dist"), min=0)
+    x = (torch.rand(mesh.n_cells, generator=gen, dtype=torch.float64) * 0.9 + 0.05).requires_grad_()
+    dens = DensityFilter(mesh, 1.6)
+    torch.testing.assert_close(dens(x), ref @ x / ref.sum(1), rtol=1e-14, atol=1e-15)
+    assert torch.autograd.gradcheck(dens, (x,))
+    assert torch.autograd.gradgradcheck(dens, (x,))
+    # Sigmund's filter with the sparse weights (the planes model's): the backward formula
+    sens = SensitivityFilter.from_weights(ref.to_sparse(), eps=1e-3)
+    w = torch.randn(mesh.n_cells, generator=gen, dtype=torch.float64)
+    (sens(x) * w).sum().backward()
+    xd = x.detach()
+    expected = ref @ (xd * w) / ref.sum(1) / torch.clamp(xd, min=1e-3)
+    torch.testing.assert_close(x.grad, expected, rtol=1e-13, atol=1e-15)
+    torch.testing.assert_close(DensityFilter.from_weights(ref)(xd), dens(xd), rtol=1e-14, atol=0)
+
+
+def test_coincident_centres_get_the_full_weight():
+    c = torch.tensor([[0.0, 0.0], [0.0, 0.0], [0.5, 0.0]], dtype=torch.float64)
+    H, Hs = cone_weights(c, 1.0)
+    assert H.to_dense().tolist() == [[1.0, 1.0, 0.5], [1.0, 1.0, 0.5], [0.5, 0.5, 1.0]]
+    assert Hs.tolist() == [2.5, 2.5, 2.0]
+
+
+def test_filter_weights_are_buffers():
+    """dtype and device moves and state_dict go through nn.Module's buffers."""
+    for domain in (Grid((5, 3)), Grid((5, 3)).centroids()):
+        f = DensityFilter(domain, 1.5)
+        x = torch.rand(15, dtype=torch.float64)
+        y64 = f(x)
+        names = {"kernel", "Hs"} if isinstance(domain, Grid) else {"crow", "cols", "weights", "Hs"}
+        assert set(f.state_dict()) == names
+        f32 = f.to(torch.float32)
+        assert f32 is f and f.Hs.dtype == torch.float32
+        assert all(b.dtype in (torch.float32, torch.long) for b in f.buffers())
+        y32 = f(x.float())
+        assert y32.dtype == torch.float32
+        torch.testing.assert_close(y32.double(), y64, rtol=1e-6, atol=1e-7)
+        g = DensityFilter(domain, 1.5).double()
+        with torch.no_grad():
+            for b in g.buffers():
+                if torch.is_floating_point(b):
+                    b.zero_()
+        g.load_state_dict(DensityFilter(domain, 1.5).state_dict())
+        torch.testing.assert_close(g(x), y64, rtol=0, atol=0)
+
+
+def test_given_weights_are_validated():
+    good = torch.tensor([[2.0, 1.0], [1.0, 2.0]])
+    with pytest.raises(TorchFEMError, match="symmetric"):
+        DensityFilter.from_weights(torch.tensor([[2.0, 1.0], [0.0, 2.0]]))
+    with pytest.raises(TorchFEMError, match="non-negative"):
+        DensityFilter.from_weights(-good)
+    with pytest.raises(TorchFEMError, match="row 1 sums to 0"):
+        DensityFilter.from_weights(torch.tensor([[1.0, 0.0], [0.0, 0.0]]))
+    with pytest.raises(TorchFEMError, match=r"square \(n, n\) tensor, got \(2, 3\)"):
+        DensityFilter.from_weights(torch.ones(2, 3))
+    with pytest.raises(TorchFEMError, match="tensor of cell centres, got list"):
+        DensityFilter([[0.0, 0.0]], 1.0)
+    with pytest.raises(TorchFEMError, match="r_min must be a positive number, got None"):
+        DensityFilter(Grid((2, 2)).centroids())
+    with pytest.raises(TorchFEMError, match="eps"):
+        SensitivityFilter(Grid((2, 2)), 1.5, eps=0.0)

@@ -95,7 +95,7 @@ def read_result(path) -> ResultData:
     if not isinstance(meta, dict):
         raise TorchFEMError(f"corrupt {str(jpath)!r}: expected a JSON object")
     version = meta.get("format_version")
-    if version not in FORMAT_VERSIONS:
+    if isinstance(version, bool) or version not in FORMAT_VERSIONS:  # True == 1 in Python
         raise TorchFEMError(
             f"{str(jpath)!r} has format_version {version!r}; this reader knows {FORMAT_VERSIONS}"
         )
@@ -107,10 +107,10 @@ def read_result(path) -> ResultData:
     for key in ("density", "grid_shape", "cell_size", "origin"):
         if key not in arrays:
             raise TorchFEMError(f"corrupt {str(npath)!r}: required array {key!r} is missing")
-    density = np.asarray(arrays["density"], dtype=np.float64)
-    grid_shape = tuple(int(n) for n in np.asarray(arrays["grid_shape"]).ravel())
+    density = _numbers(arrays, "density", np.float64, npath)
+    grid_shape = tuple(int(n) for n in _numbers(arrays, "grid_shape", np.int64, npath).ravel())
     dim = len(grid_shape)
-    if dim not in (2, 3) or density.shape != grid_shape:
+    if dim not in (2, 3) or density.shape != grid_shape or min(grid_shape) < 1:
         raise TorchFEMError(
             f"corrupt {str(npath)!r}: density has shape {density.shape}, grid_shape is {grid_shape}"
         )
@@ -123,7 +123,7 @@ def read_result(path) -> ResultData:
     masks = {}
     for key in ("anchors", "passive_solid", "passive_void"):
         if key in arrays:
-            m = np.asarray(arrays[key])
+            m = _numbers(arrays, key, np.int64, npath)
             if m.shape != grid_shape:
                 raise TorchFEMError(
                     f"corrupt {str(npath)!r}: {key} has shape {m.shape}, expected {grid_shape}"
@@ -131,8 +131,8 @@ def read_result(path) -> ResultData:
             masks[key] = m.astype(bool)
         else:
             masks[key] = None
-    nodes = arrays.get("nodes")
-    cells = arrays.get("cells")
+    nodes = None if "nodes" not in arrays else _numbers(arrays, "nodes", np.float64, npath)
+    cells = None if "cells" not in arrays else _numbers(arrays, "cells", np.int64, npath)
     if (nodes is None) != (cells is None):
         raise TorchFEMError(f"corrupt {str(npath)!r}: nodes and cells must come together")
     return ResultData(
@@ -143,15 +143,27 @@ def read_result(path) -> ResultData:
         anchors=masks["anchors"] if masks["anchors"] is not None else np.zeros(grid_shape, bool),
         passive_solid=masks["passive_solid"],
         passive_void=masks["passive_void"],
-        nodes=None if nodes is None else np.asarray(nodes, np.float64),
-        cells=None if cells is None else np.asarray(cells, np.int64),
+        nodes=nodes,
+        cells=cells,
         metadata=meta,
         arrays=arrays,
     )
 
 
+def _numbers(arrays, key, dtype, npath) -> np.ndarray:
+    """``arrays[key]`` as a ``dtype`` array, or the error naming the array that is not numbers."""
+    value = np.asarray(arrays[key])
+    whole = value.dtype.kind != "f" or bool(np.all(np.isfinite(value) & (value == np.round(value))))
+    if value.dtype.kind not in "biuf" or (dtype == np.int64 and not whole):
+        raise TorchFEMError(
+            f"corrupt {str(npath)!r}: {key} must be {np.dtype(dtype).name} numbers, got "
+            f"{value.dtype}"
+        )
+    return value.astype(dtype)
+
+
 def _vector(arrays, key, dim, npath) -> np.ndarray:
-    v = np.asarray(arrays[key], dtype=np.float64).ravel()
+    v = _numbers(arrays, key, np.float64, npath).ravel()
     if v.shape != (dim,) or not np.all(np.isfinite(v)):
         raise TorchFEMError(f"corrupt {str(npath)!r}: {key} must be {dim} finite numbers, got {v}")
     return v

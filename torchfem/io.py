@@ -31,6 +31,7 @@ from .mesh import Mesh
 
 __all__ = [
     "atomic_path",
+    "atomic_paths",
     "check_writable",
     "read_mesh",
     "read_mesh_compact",
@@ -111,19 +112,39 @@ def atomic_path(path):
     TorchFEMError
         When the folder cannot take a new file (see :func:`check_writable`).
     """
-    path = check_writable(path)
+    with atomic_paths([path]) as (tmp,):
+        yield tmp
+
+
+@contextlib.contextmanager
+def atomic_paths(paths):
+    """:func:`atomic_path` for several files at once: all are written, or none.
+
+    Yields one temporary path per target (same folder, same suffix). Only when the block ends
+    without an exception are they renamed onto the targets; on any exception every temporary
+    file is removed and no target changes. Every folder is checked before the block starts.
+    """
+    targets = [check_writable(p) for p in paths]
+    tmps: list[str] = []
     try:
-        fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=path.suffix, dir=path.parent)
-    except OSError as exc:  # what os.access cannot foresee: quotas, full disks, ACLs
-        raise TorchFEMError(f"cannot write {str(path)!r}: {exc.strerror}") from None
-    os.close(fd)
-    try:
-        yield Path(tmp)
-        os.chmod(tmp, 0o666 & ~_umask())
-        os.replace(tmp, path)
+        for path in targets:
+            try:
+                fd, tmp = tempfile.mkstemp(
+                    prefix=f".{path.name}.", suffix=path.suffix, dir=path.parent
+                )
+            except OSError as exc:  # what os.access cannot foresee: quotas, full disks, ACLs
+                raise TorchFEMError(f"cannot write {str(path)!r}: {exc.strerror}") from None
+            os.close(fd)
+            tmps.append(tmp)
+        yield [Path(t) for t in tmps]
+        mode = 0o666 & ~_umask()
+        for tmp, path in zip(tmps, targets, strict=True):
+            os.chmod(tmp, mode)
+            os.replace(tmp, path)
     except BaseException:
-        with contextlib.suppress(FileNotFoundError):
-            os.unlink(tmp)
+        for tmp in tmps:
+            with contextlib.suppress(FileNotFoundError):
+                os.unlink(tmp)
         raise
 
 

@@ -4,7 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from .._files import atomic_path
+from torchfem.io import atomic_path
+
 from . import register_exporter
 from ._common import as_cut_paths
 

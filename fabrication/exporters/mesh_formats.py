@@ -4,8 +4,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from .._files import atomic_path, write_bytes
-from ..checks import mesh_report
+from torchfem.io import atomic_path, write_atomic
+
+from .._checks import mesh_report
 from . import register_exporter
 from ._common import as_mesh
 
@@ -15,7 +16,7 @@ def write_stl(obj, path, thickness_mm: float = 3.0, ascii: bool = False, **_) ->
     """Binary STL (ASCII on request) of a mesh or of the extruded plate of cut paths."""
     mesh = as_mesh(obj, thickness_mm)
     data = mesh.export(file_type="stl_ascii" if ascii else "stl")
-    write_bytes(path, data if isinstance(data, bytes) else data.encode())
+    write_atomic(path, data)
     return mesh_report(mesh)
 
 
@@ -24,7 +25,7 @@ def write_3mf(obj, path, thickness_mm: float = 3.0, **_) -> dict:
     """3MF (units millimetre) of a mesh or of the extruded plate of cut paths."""
     mesh = as_mesh(obj, thickness_mm)
     data = mesh.export(file_type="3mf")
-    write_bytes(path, data)
+    write_atomic(path, data)
     return {**mesh_report(mesh), "unit": "millimeter"}
 
 

@@ -11,8 +11,8 @@ from . import register_exporter
 def write_png(obj, path, **_) -> dict:
     import trimesh
 
-    from ..laser import CutPaths
-    from ..preview import cut_preview_png, mesh_preview_png
+    from .._laser import CutPaths
+    from .._preview import cut_preview_png, mesh_preview_png
 
     if isinstance(obj, CutPaths):
         return cut_preview_png(obj, path)

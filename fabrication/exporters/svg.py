@@ -6,7 +6,8 @@ from xml.sax.saxutils import quoteattr
 
 import numpy as np
 
-from .._files import write_text
+from torchfem.io import write_atomic
+
 from . import register_exporter
 from ._common import as_cut_paths
 
@@ -60,5 +61,5 @@ def _ring(coords: np.ndarray, x0: float, y1: float) -> str:
 def write_svg(cut, path, margin_mm: float = 1.0, **_) -> dict:
     """Write the cut paths as an SVG in mm; return contour count, cut length and area."""
     cut = as_cut_paths(cut, "SVG")
-    write_text(path, svg_document(cut, margin_mm))
+    write_atomic(path, svg_document(cut, margin_mm))
     return cut.measurements()

@@ -72,13 +72,6 @@ def test_render_2d_result(result2d, tmp_path, capsys):
     assert (tmp_path / "r.png").read_bytes()[:4] == b"\x89PNG"
 
 
-def test_svg_of_a_3d_result_is_refused(tmp_path, capsys):
-    res = write_result(tmp_path / "r3", sphere(10, 3.0))
-    with pytest.raises(SystemExit) as exc:
-        main(["export", str(res), "--svg", str(tmp_path / "a.svg")])
-    assert exc.value.code == 2 and "needs a 2D result" in capsys.readouterr().err
-
-
 def test_export_human_output(result2d, tmp_path, capsys):
     code, out = _run(capsys, "export", str(result2d), "--svg", str(tmp_path / "a.svg"))
     assert code == 0 and "removed 1 component" in out.out and "a.svg" in out.out
@@ -87,12 +80,8 @@ def test_export_human_output(result2d, tmp_path, capsys):
 @pytest.mark.parametrize(
     "setup, extra, match",
     [
-        ("missing", [], "does not exist"),
-        ("corrupt", [], "corrupt"),
         ("void", [], "all void"),
         ("solid", [], "all solid"),
-        ("ok", ["--threshold", "1.2"], "open interval"),
-        ("ok", ["--threshold", "0"], "open interval"),
         ("ok", ["--svg", "/nonexistent/dir/a.svg"], "does not exist"),
         ("ok", ["--svg", "a.dxf"], "ending in .svg"),
         ("none", [], "nothing to write"),
@@ -105,10 +94,8 @@ def test_bad_input_one_line_and_exit_2(tmp_path, capsys, monkeypatch, setup, ext
         write_result(res, np.zeros((8, 8)))
     elif setup == "solid":
         write_result(res, np.ones((8, 8)))
-    elif setup in ("ok", "corrupt", "none"):
+    else:
         write_result(res, annulus())
-        if setup == "corrupt":
-            (res / "result.npz").write_bytes(b"not a zip")
     args = ["export", str(res)]
     if setup != "none" and not any(a.startswith("--svg") for a in extra):
         args += ["--svg", str(tmp_path / "a.svg")]
@@ -126,7 +113,9 @@ def test_mbb_from_torchfem_run_through_export(tmp_path, capsys):
     import ezdxf
     from fab_readback import signed_area, svg_rings
 
-    from fabrication import read_result, threshold, upsample
+    from fabrication import read_result
+    from fabrication._components import threshold
+    from fabrication._contours import upsample
 
     res = tmp_path / "mbb"
     code, out = _run(

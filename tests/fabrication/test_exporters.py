@@ -9,9 +9,10 @@ import pytest
 import trimesh
 from fab_fields import annulus, sphere
 
-from fabrication import cut_paths, export, exporter_for, exporters, print_mesh
-from fabrication._files import atomic_path
+from fabrication import cut_paths, export, print_mesh
+from fabrication.exporters import exporter_for, exporters
 from torchfem.errors import TorchFEMError
+from torchfem.io import atomic_path
 
 
 @pytest.fixture(scope="module")

@@ -6,7 +6,9 @@ from fab_fields import FIELDS, annulus, l_shape
 from fab_readback import dxf_rings, signed_area, svg_rings
 from shapely.geometry import Polygon
 
-from fabrication import cut_paths, export, field_polygons, keep_components, threshold, upsample
+from fabrication import cut_paths, export, keep_components
+from fabrication._components import threshold
+from fabrication._contours import field_polygons, upsample
 from torchfem.errors import TorchFEMError
 
 

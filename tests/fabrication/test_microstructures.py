@@ -3,17 +3,13 @@
 import numpy as np
 import pytest
 
-from fabrication import (
-    TileLibrary,
-    assemble_voxels,
+from fabrication import TileLibrary, assemble_voxels, builtin_library, map_cells, voxel_surface
+from fabrication._microstructures import (
+    _face_tables,
     box_frame_tile,
-    builtin_library,
     cross_tile,
     interface_mismatch,
-    map_cells,
-    voxel_surface,
 )
-from fabrication.microstructures import _face_tables
 from torchfem.errors import TorchFEMError
 
 

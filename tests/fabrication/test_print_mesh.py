@@ -5,7 +5,8 @@ import pytest
 import trimesh
 from fab_fields import sphere
 
-from fabrication import decimate, marching_surface, mesh_report, print_mesh, taubin_smooth, union
+from fabrication import decimate, mesh_report, print_mesh, union
+from fabrication._surface import marching_surface, taubin_smooth
 from torchfem.errors import TorchFEMError
 
 

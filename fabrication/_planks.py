@@ -14,8 +14,8 @@ from shapely.geometry import box
 
 from torchfem.errors import TorchFEMError
 
-from .contours import as_multipolygon
-from .laser import CutPaths
+from ._contours import as_multipolygon
+from ._laser import CutPaths
 
 
 def _vertical_extent(cut: CutPaths, x: float) -> tuple[float, float]:

@@ -14,8 +14,8 @@ from skimage import measure, transform
 
 from torchfem.errors import TorchFEMError
 
-from .checks import mesh_report, require_printable
-from .components import ComponentReport, keep_components, threshold
+from ._checks import mesh_report, require_printable
+from ._components import ComponentReport, keep_components, threshold
 
 
 @dataclass(frozen=True)
@@ -203,8 +203,8 @@ def print_mesh(
     if density.ndim != 3:
         raise TorchFEMError(f"printing needs a 3D field, got shape {density.shape}")
     h = np.broadcast_to(np.asarray(cell_size_mm, dtype=np.float64), (3,)).copy()
-    if np.any(h <= 0):
-        raise TorchFEMError(f"cell_size_mm must be positive, got {cell_size_mm}")
+    if not np.all(np.isfinite(h) & (h > 0)):
+        raise TorchFEMError(f"cell_size_mm must be positive finite numbers, got {cell_size_mm}")
     mask = threshold(density, threshold_level)
     solid, report = keep_components(mask, anchors, rule=keep, cell_measure=float(np.prod(h)))
     s = int(upsample_factor)

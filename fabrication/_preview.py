@@ -6,7 +6,8 @@ import io
 
 import numpy as np
 
-from ._files import write_bytes
+from torchfem.io import write_atomic
+
 from ._optional import require
 
 
@@ -50,7 +51,7 @@ def cut_preview_png(cut, path, dpi: int = 150) -> dict:
     )
     buf = io.BytesIO()
     fig.savefig(buf, format="png", dpi=dpi)
-    write_bytes(path, buf.getvalue())
+    write_atomic(path, buf.getvalue())
     return m
 
 
@@ -72,5 +73,5 @@ def mesh_preview_png(mesh, path, window_size=(800, 600)) -> dict:
 
     buf = io.BytesIO()
     matplotlib.image.imsave(buf, img, format="png")
-    write_bytes(path, buf.getvalue())
+    write_atomic(path, buf.getvalue())
     return {"triangles": int(len(mesh.faces))}

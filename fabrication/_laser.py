@@ -11,12 +11,13 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 import numpy as np
-from shapely.geometry import MultiPolygon
+import shapely
+from shapely.geometry import MultiPolygon, Polygon
 
 from torchfem.errors import TorchFEMError
 
-from .components import ComponentReport, keep_components, threshold
-from .contours import as_multipolygon, field_polygons, upsample
+from ._components import ComponentReport, keep_components, threshold
+from ._contours import as_multipolygon, field_polygons, upsample
 
 
 @dataclass(frozen=True)
@@ -107,7 +108,8 @@ def cut_paths(
     simplify_mm : Douglas-Peucker tolerance in mm (topology preserved); 0 turns it off.
     min_feature_mm : bars thinner and holes narrower than this are removed (morphological
         opening then closing with mitred joins, so square corners stay square).
-    kerf_mm : laser kerf; the paths are offset outward from the material by half of it.
+    kerf_mm : laser kerf; the paths are offset outward from the material by half of it. It must
+        be smaller than the part, than its narrowest hole and than the gaps between its parts.
     keep : component rule, see :func:`keep_components`.
 
     Returns
@@ -117,8 +119,8 @@ def cut_paths(
     Raises
     ------
     TorchFEMError
-        For a bad threshold, an all-void or all-solid field, non-positive sizes, or a part that
-        vanishes under ``min_feature_mm``.
+        For a bad threshold, an all-void or all-solid field, sizes that are not positive finite
+        numbers, a part that vanishes under ``min_feature_mm``, or a kerf the part cannot take.
     """
     density = np.asarray(density, dtype=np.float64)
     if density.ndim != 2:
@@ -126,13 +128,15 @@ def cut_paths(
     if cell_size_mm is not None and width_mm is not None:
         raise TorchFEMError("give cell_size_mm or width_mm, not both")
     if width_mm is not None:
-        if not width_mm > 0:
-            raise TorchFEMError(f"width_mm must be positive, got {width_mm}")
+        if not (np.isfinite(width_mm) and width_mm > 0):
+            raise TorchFEMError(f"width_mm must be a positive finite number, got {width_mm}")
         h = float(width_mm) / density.shape[0]
     else:
         h = 1.0 if cell_size_mm is None else float(cell_size_mm)
-        if not h > 0:
-            raise TorchFEMError(f"cell_size_mm must be positive, got {cell_size_mm}")
+        if not (np.isfinite(h) and h > 0):
+            raise TorchFEMError(
+                f"cell_size_mm must be a positive finite number, got {cell_size_mm}"
+            )
     for name, v in (
         ("simplify_mm", simplify_mm),
         ("min_feature_mm", min_feature_mm),
@@ -156,9 +160,14 @@ def cut_paths(
             raise TorchFEMError(
                 f"min_feature_mm={min_feature_mm} removes the whole part; use a smaller value"
             )
-    if kerf_mm > 0:
-        geom = geom.buffer(0.5 * float(kerf_mm), join_style="mitre")
     polys = as_multipolygon(geom)
+    if polys.is_empty:
+        raise TorchFEMError(
+            f"nothing is left to cut at threshold {threshold_level}: the solid cells give no "
+            "closed contour"
+        )
+    if kerf_mm > 0:
+        polys = _apply_kerf(polys, float(kerf_mm))
     return CutPaths(
         polygons=polys,
         size_mm=(density.shape[0] * h, density.shape[1] * h),
@@ -170,3 +179,36 @@ def cut_paths(
         kerf_mm=float(kerf_mm),
         threshold_level=float(threshold_level),
     )
+
+
+def _apply_kerf(polys: MultiPolygon, kerf_mm: float) -> MultiPolygon:
+    """Offset the outlines outward from the material by half the kerf.
+
+    A laser cannot cut a hole narrower than its kerf, nor keep apart parts closer than it: the
+    offset would close the hole or join the parts, and the drawing would no longer be the part.
+    Those cases, and a kerf at least as large as the part itself (a unit mistake), are errors.
+    """
+    minx, miny, maxx, maxy = polys.bounds
+    width, height = maxx - minx, maxy - miny
+    size = f"the part is {width:.4g} x {height:.4g} mm"
+    if kerf_mm >= min(width, height):
+        raise TorchFEMError(f"kerf_mm={kerf_mm:g} is as large as the part: {size}")
+    half = 0.5 * kerf_mm
+    holes = [Polygon(r) for p in polys.geoms for r in p.interiors]
+    closed = [h for h in holes if h.buffer(-half, join_style="mitre").is_empty]
+    if closed:
+        narrowest = min(2.0 * shapely.maximum_inscribed_circle(h).length for h in holes)
+        raise TorchFEMError(
+            f"kerf_mm={kerf_mm:g} closes {len(closed)} of the part's {len(holes)} holes ({size}; "
+            f"the narrowest hole is {narrowest:.4g} mm across): use a kerf below that"
+        )
+    grown = as_multipolygon(polys.buffer(half, join_style="mitre"))
+    if len(grown.geoms) < len(polys.geoms):
+        gap = min(
+            a.distance(b) for i, a in enumerate(polys.geoms) for b in list(polys.geoms)[i + 1 :]
+        )
+        raise TorchFEMError(
+            f"kerf_mm={kerf_mm:g} joins parts that are {gap:.4g} mm apart ({size}): use a kerf "
+            "below that"
+        )
+    return grown

@@ -6,8 +6,8 @@ import numpy as np
 
 from torchfem.errors import TorchFEMError
 
+from ._laser import CutPaths
 from ._optional import require
-from .laser import CutPaths
 
 
 def plate_solid(cut: CutPaths, thickness_mm: float = 3.0):

@@ -13,7 +13,26 @@ from .mesh import Grid, Mesh
 from .modal import Modal, Modes
 from .quantities import ks, mass_properties, p_norm, surface_mass_properties, von_mises
 
-__version__ = "0.1.0"
+
+def _version() -> str:
+    """The installed distribution's version; in a source tree without metadata, the version in
+    its pyproject.toml (one place to change it either way)."""
+    from importlib.metadata import PackageNotFoundError, version
+
+    try:
+        return version("torchfem-design")
+    except PackageNotFoundError:
+        import tomllib
+        from pathlib import Path
+
+        pyproject = Path(__file__).resolve().parents[1] / "pyproject.toml"
+        try:
+            return tomllib.loads(pyproject.read_text())["project"]["version"]
+        except (OSError, KeyError, tomllib.TOMLDecodeError):
+            return "0+unknown"
+
+
+__version__ = _version()
 
 __all__ = [
     "Anisotropic",

@@ -9,7 +9,8 @@ import torch
 from scipy.optimize import minimize
 
 from torchfem import TorchFEMError
-from torchfem.optim import GCMMA, MMA, OC, kkt_residual
+from torchfem.optim import GCMMA, MMA, OC
+from torchfem.optim.mma import kkt_residual
 
 W = torch.tensor([61.0, 37.0, 19.0, 7.0, 1.0])
 

@@ -6,8 +6,8 @@ import pytest
 import torch
 from scipy.optimize import minimize
 
-from torchfem.optim import dual_subsolv, primal_dual_subsolv, subsolv
 from torchfem.optim.mma import _approximation
+from torchfem.optim.subproblem import dual_subsolv, primal_dual_subsolv, subsolv
 
 
 def subproblem(n, m=2, g=(0.002, -0.01), seed=0):

@@ -8,24 +8,18 @@
 * :class:`MMA` — method of moving asymptotes (Svanberg 1987).
 * :class:`GCMMA` — globally convergent MMA with inner loops (Svanberg 2002).
 * :func:`minimize_properties` — local subspace projection for property-matching least squares
-  (Musialski et al. 2016), with full-space Levenberg–Marquardt and BFGS for comparison.
+  (Musialski et al. 2016), with full-space Levenberg–Marquardt and BFGS for comparison; it
+  returns a :class:`SubspaceResult`.
+
+The building blocks stay importable from their modules: the MMA subproblem solvers from
+:mod:`torchfem.optim.subproblem` (``subsolv``, ``dual_subsolv``, ``primal_dual_subsolv``),
+``kkt_residual`` from :mod:`torchfem.optim.mma`, ``oc_update`` from :mod:`torchfem.optim.oc`,
+``least_norm_basis`` and ``diagonal_dominance`` from :mod:`torchfem.optim.subspace`.
 """
 
-from .mma import GCMMA, MMA, dual_subsolv, kkt_residual, primal_dual_subsolv, subsolv
-from .oc import OC, oc_update
-from .subspace import SubspaceResult, diagonal_dominance, least_norm_basis, minimize_properties
+from .gcmma import GCMMA
+from .mma import MMA
+from .oc import OC
+from .subspace import SubspaceResult, minimize_properties
 
-__all__ = [
-    "GCMMA",
-    "MMA",
-    "OC",
-    "SubspaceResult",
-    "diagonal_dominance",
-    "dual_subsolv",
-    "kkt_residual",
-    "least_norm_basis",
-    "minimize_properties",
-    "oc_update",
-    "primal_dual_subsolv",
-    "subsolv",
-]
+__all__ = ["GCMMA", "MMA", "OC", "SubspaceResult", "minimize_properties"]

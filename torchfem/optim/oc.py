@@ -69,7 +69,7 @@ class OC(ConstrainedOptimizer):
     >>> opt = OC([x], lower=0.01, upper=1.0, move=0.2)
     >>> for _ in range(50):
     ...     _ = opt.step(lambda: ((w / x).sum(), x.sum() - 2.0))
-    >>> round(float(x.sum()), 3)
+    >>> round(float(x.detach().sum()), 3)
     2.0
     """
 

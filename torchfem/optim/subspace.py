@@ -26,15 +26,14 @@ made full-space gradients m/k times dearer).
 
 from __future__ import annotations
 
-import math
 import time
-import warnings
 from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import torch
 
 from ..errors import TorchFEMError
+from .local_steps import _bfgs, _Evaluator, _lm, _Objective, _State, diagonal_dominance
 
 __all__ = [
     "SubspaceResult",
@@ -77,7 +76,7 @@ class SubspaceResult:
 
 
 def least_norm_basis(jacobian: torch.Tensor, gamma: torch.Tensor) -> torch.Tensor:
-    """B = B̃ diag(γ) with B̃ the least-norm solution of J B̃ = I_k (paper eq. 5).
+    """B = B̃ diag(γ) with B̃ the least-norm solution of J B̃ = I_k (Musialski et al. 2016, eq. 5).
 
     Parameters
     ----------
@@ -113,134 +112,24 @@ def _active_rows(J: torch.Tensor) -> torch.Tensor:
     return norms > 1e-12 * float(norms.max().clamp_min(1e-300))
 
 
-def diagonal_dominance(G: torch.Tensor, active: torch.Tensor | None = None) -> float:
-    """(1/k) Σ_i |G_ii| / Σ_j |G_ij| of a square (k, k) matrix: 1 for diagonal matrices.
-
-    ``active`` (k,) bool restricts the mean to some rows (inactive properties, see
-    :func:`least_norm_basis`); an inactive row that gains a gradient counts as not dominated.
-    """
-    A = G.abs()
-    ratio = torch.diagonal(A) / A.sum(1).clamp_min(1e-300)
-    if active is not None:
-        grown = (~active) & (A.sum(1) > 0)
-        ratio = torch.where(grown, torch.zeros_like(ratio), ratio)
-        ratio = ratio[active | grown]
-    return float(ratio.mean())
-
-
-# ---------------------------------------------------------------------------------------------
-class _Evaluator:
-    """φ and its Jacobian at a point of the full space or of the current subspace, counted."""
-
-    def __init__(self, properties, k_expected=None):
-        self.properties = properties
-        self.n_full = 0
-        self.n_sub = 0
-        self.k = k_expected
-        self.batched = True
-
-    def __call__(self, x: torch.Tensor, origin=None, basis=None):
-        x = x.detach().requires_grad_(True)
-        with torch.enable_grad():
-            alpha = x if basis is None else origin + basis @ x
-            phi = self.properties(alpha)
-            if not isinstance(phi, torch.Tensor) or phi.dim() != 1:
-                raise TorchFEMError("properties(x) must return a 1-D tensor (k,)")
-            if not torch.isfinite(phi).all():
-                phi_d = phi.detach()
-                jac = None
-            else:
-                jac = self._jacobian(phi, x)
-                phi_d = phi.detach()
-        if basis is None:
-            self.n_full += 1
-        else:
-            self.n_sub += 1
-        return phi_d, jac
-
-    def _jacobian(self, phi: torch.Tensor, x: torch.Tensor) -> torch.Tensor:
-        """(k, len(x)): the k backward passes as one batched (vmap-ed) backward where every op
-        of the graph has a batching rule (10–20 % faster for the mass properties), else row
-        by row."""
-        if not phi.requires_grad:
-            return torch.zeros(len(phi), len(x), dtype=x.dtype, device=x.device)
-        if self.batched and len(phi) > 1:
-            eye = torch.eye(len(phi), dtype=phi.dtype, device=phi.device)
-            try:
-                with warnings.catch_warnings():
-                    # a missing batching rule means a slow per-row fallback: use ours instead
-                    warnings.simplefilter("error", UserWarning)
-                    (g,) = torch.autograd.grad(
-                        phi, x, eye, retain_graph=True, is_grads_batched=True, allow_unused=True
-                    )
-                return (
-                    torch.zeros(len(phi), len(x), dtype=x.dtype, device=x.device)
-                    if g is None
-                    else g
-                )
-            except (RuntimeError, UserWarning, NotImplementedError):
-                self.batched = False
-        rows = []
-        for i in range(len(phi)):
-            (g,) = torch.autograd.grad(phi[i], x, retain_graph=i < len(phi) - 1, allow_unused=True)
-            rows.append(torch.zeros_like(x) if g is None else g)
-        return torch.stack(rows)
-
-
-class _Objective:
-    """f(φ) and ∂f/∂φ: the weighted least squares Σ ω ((φ − φ*)/s)² or a user function."""
-
-    def __init__(self, targets, weights, scales, objective):
-        self.targets, self.weights, self.scales, self.user = targets, weights, scales, objective
-
-    @property
-    def least_squares(self) -> bool:
-        return self.user is None
-
-    def residuals(self, phi):
-        return self.weights.sqrt() * (phi - self.targets) / self.scales
-
-    def value_and_grad(self, phi):
-        if self.user is None:
-            r = self.residuals(phi)
-            return float((r * r).sum()), 2 * r * self.weights.sqrt() / self.scales
-        p = phi.detach().requires_grad_(True)
-        with torch.enable_grad():
-            f = self.user(p)
-            (g,) = torch.autograd.grad(f, p)
-        return float(f.detach()), g
-
-
 def minimize_properties(
-    properties: Callable[[torch.Tensor], torch.Tensor],
-    x0: torch.Tensor,
-    *,
-    targets=None,
-    weights=None,
-    scales=None,
+    properties: Callable[[torch.Tensor], torch.Tensor], x0: torch.Tensor, *,
+    targets=None, weights=None, scales=None,
     objective: Callable[[torch.Tensor], torch.Tensor] | None = None,
-    method: str = "lm",
-    subspace: bool = True,
-    tau: float = 0.75,
-    tol: float = 1e-4,
-    gtol: float = 1e-10,
-    max_outer: int = 50,
-    max_inner: int = 30,
-    max_evals: int = 400,
+    method: str = "lm", subspace: bool = True, tau: float = 0.75, tol: float = 1e-4,
+    gtol: float = 1e-10, max_outer: int = 50, max_inner: int = 30, max_evals: int = 400,
     recentre: Callable[[torch.Tensor], torch.Tensor] | None = None,
     callback: Callable[[dict], None] | None = None,
-) -> SubspaceResult:
-    """Drive properties φ(x) to targets, in local subspaces (paper §4.3) or the full space.
+) -> SubspaceResult:  # fmt: skip
+    """Drive properties φ(x) to targets, in local subspaces (Musialski et al. 2016, §4.3) or
+    the full space.
 
     Parameters
     ----------
-    properties : differentiable function x (m,) -> φ (k,).
-    x0 : (m,) start.
-    targets : (k,) φ*; with it the objective is Σ_i ω_i ((φ_i − φ*_i)/s_i)² (paper eq. 11 with
-        s = φ*).
-    weights : (k,) ω (default 1).
-    scales : (k,) s, the size of a unit of each property (default |φ*|; needed where φ* = 0 or
-        for a general ``objective``). The subspace uses γ_i = ω_i s_i.
+    properties : differentiable function x (m,) -> φ (k,); ``x0`` (m,): the start.
+    targets, weights, scales : (k,) φ*, ω (default 1) and s (default |φ*|; needed where φ* = 0
+        or for a general ``objective``): the objective is Σ_i ω_i ((φ_i − φ*_i)/s_i)² (their
+        eq. 11 with s = φ*); the subspace uses γ_i = ω_i s_i.
     objective : optional scalar function of φ (k,) replacing the least squares (e.g. eq. 12);
         only with ``method="qn"``.
     method : ``"lm"`` (Levenberg–Marquardt, least squares) or ``"qn"`` (BFGS with Armijo
@@ -255,7 +144,7 @@ def minimize_properties(
         evaluations of φ).
     recentre : optional ``x -> x'`` called at the start of every outer iteration (subspace) or
         once (full space) to re-express the current shape in a re-centred parameterization
-        (the constraint mapping of paper §5.3); it must return the parameters of the same shape.
+        (the constraint mapping of their §5.3); it must return the parameters of the same shape.
     callback : called after every accepted step with a dict (``x``, ``properties``,
         ``objective``, ``space``).
 
@@ -267,13 +156,44 @@ def minimize_properties(
     -------
     Two properties of five parameters, φ = (Σx², x₀ + x₁), to targets (1, 1):
 
-    >>> import torch
     >>> phi = lambda x: torch.stack([(x * x).sum(), x[0] + x[1]])
     >>> r = minimize_properties(phi, torch.full((5,), 0.3, dtype=torch.float64),
     ...                         targets=[1.0, 1.0], tol=1e-10)
     >>> r.converged, [round(float(v), 8) for v in r.properties]
     (True, [1.0, 1.0])
     """
+    x = _start(x0, method, tau, targets, objective)
+    opts = dict(dtype=x.dtype, device=x.device)
+    t0 = time.perf_counter()
+    if recentre is not None:
+        x = torch.as_tensor(recentre(x), **opts).detach().clone()
+    ev = _Evaluator(properties)
+    phi, J = ev(x)
+    obj = _objective(len(phi), targets, weights, scales, objective, opts)
+    s, w = obj.scales, obj.weights
+    if J is None:
+        raise TorchFEMError("properties are not finite at the start point x0")
+    state = _State(x, phi, J, obj, t0, callback)
+    if subspace:
+        _run_subspace(
+            state, ev, obj, method, tau, tol, gtol, max_outer, max_inner, max_evals, recentre,
+            s, w, opts,
+        )  # fmt: skip
+    else:
+        step = _lm if method == "lm" else _bfgs
+        state.reason = step(
+            state, ev, obj, tol, gtol, max_evals, space="full", tau=None, max_steps=max_evals
+        )
+    return SubspaceResult(
+        x=state.x, properties=state.phi, objective=state.f,
+        converged=state.reason in ("tolerance", "stationary"), reason=state.reason,
+        outer_iterations=state.outer, iterations=state.steps, n_full=ev.n_full, n_sub=ev.n_sub,
+        seconds=time.perf_counter() - t0, history=state.history,
+    )  # fmt: skip
+
+
+def _start(x0, method, tau, targets, objective) -> torch.Tensor:
+    """The start point (m,) of :func:`minimize_properties`, after checking its options."""
     if method not in ("lm", "qn"):
         raise TorchFEMError(f"method must be 'lm' or 'qn', got {method!r}")
     if not 0.0 < tau < 1.0:
@@ -283,17 +203,15 @@ def minimize_properties(
         x = x.double()
     if x.dim() != 1:
         raise TorchFEMError(f"x0 must be a 1-D tensor (m,), got shape {tuple(x.shape)}")
-    opts = dict(dtype=x.dtype, device=x.device)
     if objective is None and targets is None:
         raise TorchFEMError("give targets (least squares) or an objective function of φ")
     if objective is not None and method == "lm":
         raise TorchFEMError("Levenberg–Marquardt needs a least-squares objective: use method='qn'")
-    t0 = time.perf_counter()
-    if recentre is not None:
-        x = torch.as_tensor(recentre(x), **opts).detach().clone()
-    ev = _Evaluator(properties)
-    phi, J = ev(x)
-    k = len(phi)
+    return x
+
+
+def _objective(k, targets, weights, scales, objective, opts) -> _Objective:
+    """The objective of :func:`minimize_properties` for k properties, its inputs checked."""
     tgt = torch.zeros(k, **opts) if targets is None else torch.as_tensor(targets, **opts)
     if tgt.shape != (k,):
         raise TorchFEMError(f"targets must have shape ({k},), got {tuple(tgt.shape)}")
@@ -311,76 +229,7 @@ def minimize_properties(
         s = torch.as_tensor(scales, **opts)
         if s.shape != (k,) or (s <= 0).any():
             raise TorchFEMError(f"scales must be {k} positive values")
-    obj = _Objective(tgt, w, s, objective)
-    if J is None:
-        raise TorchFEMError("properties are not finite at the start point x0")
-    state = _State(x, phi, J, obj, t0, callback)
-    if subspace:
-        _run_subspace(
-            state,
-            ev,
-            obj,
-            method,
-            tau,
-            tol,
-            gtol,
-            max_outer,
-            max_inner,
-            max_evals,
-            recentre,
-            s,
-            w,
-            opts,
-        )
-    else:
-        step = _lm if method == "lm" else _bfgs
-        state.reason = step(
-            state, ev, obj, tol, gtol, max_evals, space="full", tau=None, max_steps=max_evals
-        )
-    return SubspaceResult(
-        x=state.x,
-        properties=state.phi,
-        objective=state.f,
-        converged=state.reason in ("tolerance", "stationary"),
-        reason=state.reason,
-        outer_iterations=state.outer,
-        iterations=state.steps,
-        n_full=ev.n_full,
-        n_sub=ev.n_sub,
-        seconds=time.perf_counter() - t0,
-        history=state.history,
-    )
-
-
-class _State:
-    def __init__(self, x, phi, J, obj, t0, callback):
-        self.x, self.phi, self.J = x, phi, J
-        self.f, self.df = obj.value_and_grad(phi)
-        self.obj = obj
-        self.t0 = t0
-        self.callback = callback
-        self.reason = "budget"
-        self.steps = 0
-        self.outer = 0
-        self.history = {"objective": [self.f], "space": ["full"], "time": [0.0]}
-
-    def accept(self, x, phi, J, f, df, space):
-        self.x, self.phi, self.J, self.f, self.df = x, phi, J, f, df
-        self.steps += 1
-        self.history["objective"].append(f)
-        self.history["space"].append(space)
-        self.history["time"].append(time.perf_counter() - self.t0)
-        if self.callback is not None:
-            self.callback({"x": x, "properties": phi, "objective": f, "space": space})
-
-    def done(self, tol, gtol, J=None) -> str | None:
-        if self.obj.least_squares:
-            if float(self.obj.residuals(self.phi).abs().max()) <= tol:
-                return "tolerance"
-        g = (self.J if J is None else J).T @ self.df
-        if float(g.norm()) <= gtol:
-            return "stationary"
-        return None
+    return _Objective(tgt, w, s, objective)
 
 
 def _run_subspace(
@@ -482,54 +331,6 @@ class _SubState:
         return None
 
 
-def _eval(ev, state, x, space):
-    if space == "sub":
-        return ev(x, state.origin, state.B)
-    return ev(x)
-
-
-def _lm(state, ev, obj, tol, gtol, max_evals, space, tau, max_steps):
-    """Levenberg–Marquardt: scaled-identity damping in the full space, Marquardt's diagonal
-    scaling in subspaces; steps until a stop reason."""
-    mu = 1e-3
-    for _ in range(max_steps):
-        why = state.done(tol, gtol)
-        if why:
-            return why
-        if tau is not None and diagonal_dominance(state.J, state.active) < tau:
-            return "decorrelated"
-        r = obj.residuals(state.phi)
-        Jr = (obj.weights.sqrt() / obj.scales)[:, None] * state.J
-        A = Jr.T @ Jr
-        g = Jr.T @ r
-        d = torch.diagonal(A).clone()
-        if space == "full":
-            # Levenberg's damping μ·mean(diag A)·I (as MATLAB's lsqnonlin): in an
-            # underdetermined space it tends to the least-norm Gauss–Newton step, where
-            # Marquardt's diag(A) would let insensitive parameters take huge steps
-            d = torch.full_like(d, float(d.mean()) + 1e-300)
-        else:
-            # in a subspace every β_i steers one property: Marquardt's scaling by diag(GᵀG)
-            d = d.clamp_min(1e-9 * float(d.max()) + 1e-300)
-        while True:
-            if ev.n_full + ev.n_sub >= max_evals:
-                return "budget"
-            step = -torch.linalg.solve(A + mu * torch.diag(d), g)
-            x_new = state.x + step
-            phi, J = _eval(ev, state, x_new, space)
-            f_new = math.inf if J is None else obj.value_and_grad(phi)[0]
-            if f_new < state.f:
-                state.accept(x_new, phi, J, f_new, obj.value_and_grad(phi)[1], space)
-                mu = max(mu / 3.0, 1e-12)
-                break
-            mu *= 4.0
-            if mu > 1e12:
-                return "stalled"
-            if float(step.norm()) <= 1e-14 * (1.0 + float(state.x.norm())):
-                return "stalled"
-    return "steps"
-
-
 def _transport(H: torch.Tensor, G_old: torch.Tensor, G_new: torch.Tensor) -> torch.Tensor | None:
     """Carry a BFGS inverse Hessian from one subspace to the next.
 
@@ -556,69 +357,3 @@ def _transport(H: torch.Tensor, G_old: torch.Tensor, G_new: torch.Tensor) -> tor
     if not bool(torch.isfinite(ev).all()) or float(ev.min()) <= 1e-12 * float(ev.max()):
         return None
     return H_new
-
-
-def _bfgs(state, ev, obj, tol, gtol, max_evals, space, tau, max_steps):
-    """BFGS on the inverse Hessian with Armijo backtracking. The start is ``state.H`` when set
-    (the curvature carried over from the previous subspace), else a scaled identity whose first
-    step changes f by a fraction of its value (the usual Nocedal–Wright start); the final
-    inverse Hessian is left in ``state.H``."""
-    n = len(state.x)
-    H = getattr(state, "H", None)
-    first = H is None
-    g = state.J.T @ state.df
-    why = None
-    for _ in range(max_steps):
-        why = state.done(tol, gtol)
-        if why:
-            break
-        if tau is not None and diagonal_dominance(state.J, state.active) < tau:
-            why = "decorrelated"
-            break
-        if H is None:
-            first = True
-            gn = float(g.norm())
-            H = torch.eye(n, dtype=g.dtype, device=g.device) * (
-                min(1.0, max(abs(state.f), 1e-12) / max(gn * gn, 1e-300))
-            )
-        p = -H @ g
-        slope = float(g @ p)
-        if slope >= 0:  # not a descent direction: restart with steepest descent
-            H = None
-            p, slope = -g, -float(g @ g)
-        a = 1.0
-        while True:
-            if ev.n_full + ev.n_sub >= max_evals:
-                why = "budget"
-                break
-            x_new = state.x + a * p
-            phi, J = _eval(ev, state, x_new, space)
-            f_new = math.inf if J is None else obj.value_and_grad(phi)[0]
-            if f_new <= state.f + 1e-4 * a * slope:
-                break
-            a *= 0.3
-            if a < 1e-10:
-                why = "stalled"
-                break
-        if why:
-            break
-        df = obj.value_and_grad(phi)[1]
-        g_new = J.T @ df
-        sk, yk = x_new - state.x, g_new - g
-        sy = float(sk @ yk)
-        if sy > 1e-12 * float(sk.norm() * yk.norm()):
-            if first or H is None:  # rescale the initial guess by the observed curvature
-                H = torch.eye(n, dtype=g.dtype, device=g.device) * (sy / float(yk @ yk))
-                first = False
-            rho = 1.0 / sy
-            I = torch.eye(n, dtype=g.dtype, device=g.device)
-            V = I - rho * torch.outer(sk, yk)
-            H = V @ H @ V.T + rho * torch.outer(sk, sk)
-        f_old = state.f
-        state.accept(x_new, phi, J, f_new, df, space)
-        g = g_new
-        if space == "full" and obj.user is not None and f_old - f_new <= tol * abs(f_old):
-            why = "tolerance"  # the function tolerance of a general objective, per step
-            break
-    state.H = H
-    return why or "steps"

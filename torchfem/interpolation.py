@@ -60,7 +60,8 @@ def ramp(x: torch.Tensor, q: float = 8.0, *, E0: float = 1.0, E_min: float = 1e-
 def pedersen(
     x: torch.Tensor, penal: float = 3.0, mu: float = 0.25, *, E0: float = 1.0, E_min: float = 1e-9
 ):
-    """SIMP with a linear law below ``mu`` (Pedersen 2000; paper 001 §5.1, eq. 3):
+    """SIMP with a linear law below ``mu`` (Pedersen 2000), the self-weight law of Martínez et al.
+    (2015, §5.1, eq. 3):
 
     ``E = E_min + x**p (E0 - E_min)`` for ``x > mu`` and ``E = E_min + x mu**(p-1) (E0 - E_min)``
     for ``x <= mu``. The two branches meet at ``x = mu``; the linear part keeps the ratio of

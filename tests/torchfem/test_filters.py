@@ -130,7 +130,7 @@ def test_interpolation_laws():
         assert (e.diff() > 0).all()
     torch.testing.assert_close(simp(x, 3.0, E_min=0.0), x**3)
     torch.testing.assert_close(ramp(x, 8.0, E_min=0.0), x / (1 + 8 * (1 - x)))
-    # Pedersen: linear below mu, continuous at mu, SIMP above (paper 001 eq. 3)
+    # Pedersen: linear below mu, continuous at mu, SIMP above (Martínez et al. 2015, eq. 3)
     p = pedersen(x, 3.0, 0.25, E_min=0.0)
     torch.testing.assert_close(p[x <= 0.25], x[x <= 0.25] * 0.25**2)
     torch.testing.assert_close(p[x > 0.25], x[x > 0.25] ** 3)

@@ -119,3 +119,35 @@ def test_unconstrained_and_nonzero_a():
     x, y, z, lam = subsolv(low, upp, alfa, beta, p0, q0, P, Q, 1.0, a, b, c, d)
     x2, y2, z2, lam2 = primal_dual_subsolv(low, upp, alfa, beta, p0, q0, P, Q, 1.0, a, b, c, d)
     torch.testing.assert_close(x, x2)
+
+
+def test_warm_start_from_the_multipliers():
+    """Started at the solution's multipliers the dual iteration is done before its first Newton
+    step (the optimizers pass the previous step's multipliers); from the default start one
+    iteration is not enough. The solution does not depend on the start."""
+    sp = subproblem(400)
+    x, y, z, lam, ok = dual_subsolv(*sp)
+    assert ok
+    xw, yw, _, lamw, okw = dual_subsolv(*sp, max_iter=1, lam0=lam)
+    assert okw
+    torch.testing.assert_close(xw, x, rtol=0, atol=0)
+    torch.testing.assert_close(lamw, lam, rtol=0, atol=0)
+    assert not dual_subsolv(*sp, max_iter=1)[4]
+    # from any other start it converges to the same point
+    x2, _, _, lam2, ok2 = dual_subsolv(*sp, lam0=10 * lam + 1)
+    assert ok2
+    torch.testing.assert_close(x2, x, rtol=0, atol=1e-9)
+    torch.testing.assert_close(lam2, lam, rtol=1e-7, atol=1e-12)
+
+
+def test_optimizers_keep_the_multipliers_in_their_state():
+    from torchfem.optim import GCMMA, MMA
+
+    for cls in (MMA, GCMMA):
+        x = torch.tensor([0.5, 4.0], dtype=torch.float64, requires_grad=True)
+        opt = cls([x], lower=0.0, upper=5.0)
+        for _ in range(3):
+            opt.step(lambda x=x: ((x - 3).square().sum(), (x.sum() - 4).reshape(1)))
+        saved = opt.state_dict()["state"][0]["multipliers"]
+        torch.testing.assert_close(saved, opt.last["multipliers"], rtol=0, atol=0)
+        assert opt._lam0(1) is opt.state[x]["multipliers"]

@@ -63,7 +63,7 @@ class _Evaluator:
 
     def _jacobian(self, phi: torch.Tensor, x: torch.Tensor) -> torch.Tensor:
         """(k, len(x)): the k backward passes as one batched (vmap-ed) backward where every op
-        of the graph has a batching rule (10–20 % faster for the mass properties), else row
+        of the graph has a batching rule (one pass through the graph for all rows), else row
         by row."""
         if not phi.requires_grad:
             return torch.zeros(len(phi), len(x), dtype=x.dtype, device=x.device)

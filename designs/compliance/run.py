@@ -13,6 +13,7 @@ import numpy as np
 import torch
 from tqdm.auto import tqdm
 
+from torchfem.devices import resolve_device
 from torchfem.errors import TorchFEMError
 from torchfem.optim import GCMMA, MMA, OC
 
@@ -182,7 +183,7 @@ def run(
         resume=resume,
         identity={k: v for k, v in problem.to_dict().items() if k != "max_iter"},
     )
-    model = ComplianceModel(problem, device=device, backend=settings.backend)
+    model = ComplianceModel(problem, device=resolve_device(device), backend=settings.backend)
     x = model.initial().requires_grad_(True)
     opt = make_optimizer(problem, [x])
     history = {"compliance": [], "volume_fraction": [], "change": []}

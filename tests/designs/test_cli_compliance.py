@@ -40,6 +40,16 @@ def test_cli_config_and_3d(tmp_path, capsys):
         (["--problem", "tower"], "invalid choice: 'tower' (choose from 'mbb', 'cantilever'"),
         (["--volfrac", "1.5"], "volfrac = 1.5: Input should be less than or equal to 1"),
         (["--config", "missing.toml"], "does not exist"),
+        (["--volfrac", "half"], "argument --volfrac: 'half' is not a number"),
+        (["--volfrac", "nan"], "volfrac = nan: Input should be a finite number"),
+        (["--nelx", "0"], "shape[0] = 0: Input should be greater than 0"),
+        (["--max-iter", "2.5"], "argument --max-iter: '2.5' is not a whole number"),
+        (["--optimizer", "adam"], "invalid choice: 'adam'"),
+        (["--symmetry", "q"], "symmetry[0] = 'q': Input should be 'x', 'y' or 'z'"),
+        (["--backend", "petsc"], "backend = 'petsc': choose one of auto"),
+        (["--device", "cuda:7"], "device 'cuda:7' is not available here"),
+        (["--resume"], "no checkpoint to resume in"),
+        (["--checkpoint-every", "-1"], "checkpoint_every = -1: Input should be greater than"),
     ],
 )
 def test_cli_user_errors(tmp_path, capsys, args, message):
@@ -48,3 +58,40 @@ def test_cli_user_errors(tmp_path, capsys, args, message):
     assert exc.value.code == 2
     err = capsys.readouterr().err
     assert message in err and "Traceback" not in err
+
+
+@pytest.mark.parametrize(
+    "text, message",
+    [
+        ('shape = "abc"', "shape = 'abc': Input should be a valid list"),
+        ('volfrac = "half"', "volfrac = 'half': Input should be a valid number"),
+        ("volfrac = true", "volfrac = True: Input should be a valid number"),
+        ("max_iter = 1.5", "max_iter = 1.5: Input should be a valid integer"),
+        ("colour = 3", "unknown key 'colour'; valid keys: name, shape"),
+        ('[[loads]]\nforce = [0, -1]\nbox = [[0, 0], [1, 1]]\nkind = "point"', "unknown key"),
+        ("[[loads]]\nforce = 3\nbox = [[0, 0], [1, 1]]", "loads[0].force = 3: Input should be a"),
+        ('base = "mbb"\nshape = [20, 6]\nvolfrac = -1', "volfrac = -1"),
+        ('base = "tower"', "unknown problem 'tower'"),
+        ("volfrac = [", "is not valid TOML"),
+    ],
+)
+def test_cli_config_errors(tmp_path, capsys, text, message):
+    """A type error in any config key ends in one line naming the key, the value and what is
+    valid."""
+    cfg = tmp_path / "p.toml"
+    cfg.write_text(text + "\n")
+    with pytest.raises(SystemExit) as exc:
+        main(["run", "compliance", "--config", str(cfg), "--out", str(tmp_path / "x")])
+    assert exc.value.code == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and err.startswith("torchfem: error: "), err
+    assert message in err, err
+
+
+def test_cli_out_is_a_file(tmp_path, capsys):
+    target = tmp_path / "file"
+    target.write_text("x")
+    with pytest.raises(SystemExit) as exc:
+        main(["run", "compliance", "--nelx", "6", "--nely", "3", "--out", str(target)])
+    assert exc.value.code == 2
+    assert "exists and is not a directory" in capsys.readouterr().err

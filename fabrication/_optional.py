@@ -2,8 +2,10 @@
 
 from __future__ import annotations
 
+import contextlib
 import importlib
 import os
+import sys
 
 from torchfem.errors import TorchFEMError
 
@@ -16,14 +18,27 @@ _HINTS = {
 
 def require(module: str):
     """Import ``module`` or raise :class:`TorchFEMError` saying how to install it."""
-    if module == "pyvista":
-        # headless rendering: EGL instead of an X display
-        os.environ.setdefault("VTK_DEFAULT_OPENGL_WINDOW", "vtkEGLRenderWindow")
     try:
-        mod = importlib.import_module(module)
+        return importlib.import_module(module)
     except ImportError as exc:
         hint = _HINTS.get(module, f"pip install {module}")
         raise TorchFEMError(f"this output needs {module}, which is not installed ({hint})") from exc
-    if module == "pyvista":
-        mod.OFF_SCREEN = True
-    return mod
+
+
+@contextlib.contextmanager
+def headless_vtk():
+    """Inside the block, VTK render windows use EGL when there is no X display to connect to.
+
+    VTK would find EGL itself after a failed X connection, but warns on stderr on the way. The
+    variable it reads when it creates a window is set for the block only, and only where no
+    display and no choice of the user's exist.
+    """
+    key = "VTK_DEFAULT_OPENGL_WINDOW"
+    if not sys.platform.startswith("linux") or os.environ.get("DISPLAY") or key in os.environ:
+        yield
+        return
+    os.environ[key] = "vtkEGLRenderWindow"
+    try:
+        yield
+    finally:
+        os.environ.pop(key, None)

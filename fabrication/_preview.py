@@ -8,15 +8,14 @@ import numpy as np
 
 from torchfem.io import write_atomic
 
-from ._optional import require
+from ._optional import headless_vtk, require
 
 
 def cut_preview_png(cut, path, dpi: int = 150) -> dict:
     """The cut paths (exteriors red, holes blue) over the density field (grey, in mm); removed
     loose pieces in orange."""
-    matplotlib = require("matplotlib")
-    matplotlib.use("Agg")
-    from matplotlib.figure import Figure
+    require("matplotlib")
+    from matplotlib.figure import Figure  # no pyplot: the user's backend stays as it is
 
     w, h = cut.size_mm
     fig = Figure(figsize=(7.0, max(7.0 * h / w, 1.5) + 1.0), layout="constrained")
@@ -58,19 +57,21 @@ def cut_preview_png(cut, path, dpi: int = 150) -> dict:
 def mesh_preview_png(mesh, path, window_size=(800, 600)) -> dict:
     """An offscreen pyvista render of a triangle mesh (EGL, no display needed)."""
     pv = require("pyvista")
+    require("matplotlib")
+    import matplotlib.image  # imsave draws on a Figure of its own, without pyplot
+
     faces = np.hstack([np.full((len(mesh.faces), 1), 3), np.asarray(mesh.faces)]).ravel()
     poly = pv.PolyData(np.asarray(mesh.vertices, dtype=np.float64), faces)
-    plotter = pv.Plotter(off_screen=True, window_size=list(window_size))
-    plotter.add_mesh(poly, color="#c8d4e3", smooth_shading=True, specular=0.3)
-    plotter.add_axes()
-    plotter.view_isometric()
-    plotter.set_background("white")
-    img = plotter.screenshot(return_img=True)
-    plotter.close()
-    matplotlib = require("matplotlib")
-    matplotlib.use("Agg")
-    import matplotlib.image
-
+    with headless_vtk():
+        plotter = pv.Plotter(off_screen=True, window_size=list(window_size))
+        try:
+            plotter.add_mesh(poly, color="#c8d4e3", smooth_shading=True, specular=0.3)
+            plotter.add_axes()
+            plotter.view_isometric()
+            plotter.set_background("white")
+            img = plotter.screenshot(return_img=True)
+        finally:
+            plotter.close()
     buf = io.BytesIO()
     matplotlib.image.imsave(buf, img, format="png")
     write_atomic(path, buf.getvalue())

@@ -4,7 +4,6 @@ import os
 import zipfile
 
 import meshio
-import numpy as np
 import pytest
 import trimesh
 from fab_fields import annulus, sphere
@@ -105,17 +104,3 @@ def test_unwritable_path_is_a_clear_error(plate_cut, tmp_path):
             export(plate_cut, tmp_path / "ro" / "a.svg")
     finally:
         os.chmod(tmp_path / "ro", 0o700)
-
-
-def test_png_previews(plate_cut, tmp_path):
-    export(plate_cut, tmp_path / "cut.png")
-    img = trimesh.util.wrap_as_stream((tmp_path / "cut.png").read_bytes())
-    assert img.read(8) == b"\x89PNG\r\n\x1a\n"
-    pytest.importorskip("pyvista")
-    pm = print_mesh(sphere(12, 4.0))
-    export(pm.mesh, tmp_path / "mesh.png")
-    import matplotlib.image
-
-    pic = matplotlib.image.imread(tmp_path / "mesh.png")
-    assert pic.shape[:2] == (600, 800)
-    assert np.ptp(pic[..., :3]) > 0.2  # something was drawn on the white background

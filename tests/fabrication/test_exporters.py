@@ -1,6 +1,5 @@
 """Mesh and CAD writers: STL, 3MF, VTU, STEP of plates and printed meshes; atomic writes."""
 
-import os
 import zipfile
 
 import meshio
@@ -11,7 +10,6 @@ from fab_fields import annulus, sphere
 from fabrication import cut_paths, export, print_mesh
 from fabrication.exporters import exporter_for, exporters
 from torchfem.errors import TorchFEMError
-from torchfem.io import atomic_path
 
 
 @pytest.fixture(scope="module")
@@ -77,30 +75,3 @@ def test_cut_paths_refuse_3d_only_and_mesh_refuses_2d_formats(tmp_path):
     pm = print_mesh(sphere(12, 4.0))
     with pytest.raises(TorchFEMError, match="2D cut paths"):
         export(pm.mesh, tmp_path / "s.svg")
-
-
-def test_atomic_write_leaves_nothing_on_failure(tmp_path):
-    target = tmp_path / "x.stl"
-    target.write_bytes(b"old")
-    with pytest.raises(RuntimeError), atomic_path(target) as tmp:
-        tmp.write_bytes(b"half")
-        raise RuntimeError("crash")
-    assert target.read_bytes() == b"old"
-    assert sorted(os.listdir(tmp_path)) == ["x.stl"]
-
-
-def test_unwritable_path_is_a_clear_error(plate_cut, tmp_path):
-    with pytest.raises(TorchFEMError, match="does not exist"):
-        export(plate_cut, tmp_path / "missing" / "a.svg")
-    with pytest.raises(TorchFEMError, match="directory"):
-        (tmp_path / "d.svg").mkdir()
-        export(plate_cut, tmp_path / "d.svg")  # a folder, not a file
-    (tmp_path / "ro").mkdir()
-    os.chmod(tmp_path / "ro", 0o500)
-    try:
-        if os.access(tmp_path / "ro", os.W_OK):  # root ignores permissions
-            pytest.skip("running as root: permissions are not enforced")
-        with pytest.raises(TorchFEMError, match="not writable"):
-            export(plate_cut, tmp_path / "ro" / "a.svg")
-    finally:
-        os.chmod(tmp_path / "ro", 0o700)

@@ -22,7 +22,17 @@ from . import quantities
 from .assembly import Assembler
 from .elasticity import Elasticity
 from .errors import TorchFEMError, UnderConstrainedError
-from .linalg.eigen import CLUSTER_RTOL, _eigsh, cluster_means
+from .linalg.eigen import (
+    CLUSTER_RTOL,
+    ClusterCutWarning,
+    Eigenpairs,
+    _eigsh,
+    _options,
+    apply_cut_policy,
+    check_cut_policy,
+    cluster_means,
+)
+from .linalg.shift_invert import ARPACK_MAXITER
 from .materials import Isotropic
 from .mesh import Grid
 
@@ -43,6 +53,10 @@ class Modes:
     n_rigid : number of rigid-body modes the boundary conditions leave free (6 for a free solid,
         3 for a free 2D body); skipped unless ``skip_rigid=False``.
     rigid_eigenvalues : (n_rigid,) their computed eigenvalues (round-off level) when skipped.
+    cut : indices of the modes in a repeated cluster that continues beyond the k asked for
+        (left out with ``cut_cluster="drop"``); () when every cluster is whole.
+    eigenpairs : the :class:`~torchfem.linalg.Eigenpairs` on the free dofs, rigid-body modes
+        included, with the eigen-solver's backend, shift, solves and residual.
     """
 
     eigenvalues: torch.Tensor
@@ -51,6 +65,8 @@ class Modes:
     clusters: tuple[tuple[int, ...], ...]
     n_rigid: int
     rigid_eigenvalues: torch.Tensor
+    cut: tuple[int, ...] = ()
+    eigenpairs: Eigenpairs | None = None
 
     def cluster_means(self, values: torch.Tensor | None = None) -> torch.Tensor:
         """``values`` (k,) (default: the eigenvalues; e.g. ``modes.frequencies``) with each
@@ -174,7 +190,10 @@ class Modal:
         skip_rigid: bool = True,
         sigma: float | None = None,
         backend: str | None = None,
+        tol: float = 0.0,
+        maxiter: int = ARPACK_MAXITER,
         cluster_rtol: float = CLUSTER_RTOL,
+        cut_cluster: str = "warn",
     ) -> Modes:
         """The ``k`` lowest natural modes.
 
@@ -182,14 +201,21 @@ class Modal:
         ----------
         k : number of modes (not counting skipped rigid-body modes).
         scale : (n_cells,) stiffness multipliers, as in :meth:`Elasticity.element_stiffness`.
-        mass_scale : (n_cells,) mass multipliers (non-negative).
+            For densities x with void regions use a law that is linear at low density,
+            ``torchfem.interpolation.pedersen(x)`` with ``mass_scale=x.clamp_min(1e-3)``: a
+            law whose stiffness falls faster than the mass (``x**p``, ``simp(x)``) gives
+            spurious local modes in the void (see docs/modal.md).
+        mass_scale : (n_cells,) mass multipliers (non-negative; every free dof needs mass).
         C : (n_cells, nv, nv) material tensors replacing the model's.
         nodes : (n_nodes, dim) node coordinates replacing the mesh's (shape derivatives).
         density : scalar or (n_cells,) mass density replacing the material's.
         skip_rigid : drop the rigid-body modes the boundary conditions leave free.
-        sigma, backend : passed to :func:`torchfem.linalg.eigsh` (shift and factorization
-            backend; the default backend is the model's).
+        sigma, backend, tol, maxiter : passed to :func:`torchfem.linalg.eigsh` (shift,
+            factorization backend (default: the model's), ARPACK's tolerance and restarts).
         cluster_rtol : relative gap below which eigenvalues form a repeated cluster.
+        cut_cluster : ``"warn"``, ``"drop"`` or ``"raise"`` when mode k−1's cluster continues
+            beyond k (see :func:`torchfem.linalg.eigsh`); ``"drop"`` returns whole clusters
+            only, so fewer than k modes.
 
         Returns
         -------
@@ -200,6 +226,7 @@ class Modal:
         """
         if not isinstance(k, int | np.integer) or isinstance(k, bool) or k < 1:
             raise TorchFEMError(f"k must be a positive integer, got {k!r}")
+        check_cut_policy(cut_cluster)
         asm, n_rigid = self._constraints()
         skip = n_rigid if skip_rigid else 0
         total = int(k) + skip
@@ -210,25 +237,46 @@ class Modal:
             )
         Kv = asm.values(self.model.element_stiffness(scale, C=C, nodes=nodes))
         Mv = asm.values(self.element_mass(mass_scale, nodes=nodes, density=density))
-        backend = backend or self.model.backend
+        opts = _options(
+            asm.pattern,
+            Kv,
+            Mv,
+            total,
+            sigma,
+            backend or self.model.backend,
+            tol,
+            maxiter,
+            cluster_rtol,
+            self._mass_block(asm),
+        )
         context = {
             "dim": self.dim,
             "near_nullspace": asm.reduce(quantities.rigid_body_modes(self.mesh.nodes).T).T,
         }
-        (lam, V), info = _eigsh(
-            asm.pattern, Kv, Mv, total, sigma, backend, 0.0, cluster_rtol, context
-        )
-        if info["cut_cluster"]:
-            warnings.warn(
-                f"mode {k - 1} belongs to a repeated cluster that continues beyond the {k} "
-                "requested: ask for more modes so that whole clusters are returned",
-                stacklevel=2,
-            )
+        pairs = _eigsh(asm.pattern, Kv, Mv, total, opts, context)
+        what = f"mode {k - 1} belongs to a repeated cluster that continues beyond the {k}"
+        pairs = apply_cut_policy(pairs, cut_cluster, what, "ask for more modes")
+        return self._modes(pairs, asm, skip, n_rigid)
+
+    def _mass_block(self, asm: Assembler) -> int:
+        """``dim`` when the free dofs are whole nodes (every node fixed in all or none of its
+        axes), so that the reduced consistent mass is M₁ ⊗ I_dim (see ``eigsh(mass_block=)``);
+        else 1."""
+        per_node = self.model.fixed.reshape(-1, self.dim)
+        whole = bool((per_node.all(1) | ~per_node.any(1)).all())
+        return self.dim if whole and asm.n_free % self.dim == 0 else 1
+
+    def _modes(self, pairs: Eigenpairs, asm: Assembler, skip: int, n_rigid: int) -> Modes:
+        """:class:`Modes` from the eigenpairs on the free dofs, the first ``skip`` (rigid-body
+        modes) set apart."""
+        lam, V = pairs.eigenvalues, pairs.eigenvectors
+        n = len(lam) - skip  # fewer than k when cut_cluster="drop" left a cluster out
         eigenvalues = lam[skip:]
-        shapes = asm.expand(V[:, skip:].T.contiguous()).reshape(k, self.mesh.n_nodes, self.dim)
-        clusters = tuple(tuple(i - skip for i in c) for c in info["clusters"] if min(c) >= skip)
+        shapes = asm.expand(V[:, skip:].T.contiguous()).reshape(n, self.mesh.n_nodes, self.dim)
+        clusters = tuple(tuple(i - skip for i in c) for c in pairs.clusters if min(c) >= skip)
         frequencies = torch.sqrt(eigenvalues.clamp_min(0)) / (2 * math.pi)
-        return Modes(eigenvalues, frequencies, shapes, clusters, n_rigid, lam[:skip])
+        cut = tuple(i - skip for i in pairs.cut if i >= skip)
+        return Modes(eigenvalues, frequencies, shapes, clusters, n_rigid, lam[:skip], cut, pairs)
 
 
 def free_rigid_modes(model: Elasticity) -> int:
@@ -340,7 +388,7 @@ def verification_frequencies(shape=(40, 4, 4), n_modes: int = 6, backend: str = 
     model = Elasticity(grid, material, backend=backend)
     model.fix(where=lambda x: x[:, 0] < 1e-9)
     with warnings.catch_warnings():  # a cut pair at n_modes is fine for a report
-        warnings.simplefilter("ignore", UserWarning)
+        warnings.simplefilter("ignore", ClusterCutWarning)
         modes = Modal(model).modes(n_modes)
     A, I, Ip = a * a, a**4 / 12, a**4 / 6
     G = E / (2 * (1 + nu))

@@ -1,7 +1,14 @@
 """Sparse linear algebra with autograd: solves and generalized eigenproblems."""
 
 from .backends import Solver, available_backends, factorize, pcg, register_backend
-from .eigen import ClusterCutWarning, Eigenpairs, cluster_means, eigenvalue_clusters, eigsh
+from .eigen import (
+    ClusterCutWarning,
+    ClusterGradientError,
+    Eigenpairs,
+    cluster_means,
+    eigenvalue_clusters,
+    eigsh,
+)
 from .multigrid import GridMultigrid  # registers the 'multigrid' backend
 from .pardiso import PardisoCholesky
 from .pattern import SparsePattern
@@ -9,6 +16,7 @@ from .solve import solve
 
 __all__ = [
     "ClusterCutWarning",
+    "ClusterGradientError",
     "Eigenpairs",
     "GridMultigrid",
     "PardisoCholesky",

@@ -14,11 +14,16 @@ Gradients (Seyranian, Lund & Olhoff 1994, Struct. Optim. 8:207, for the repeated
   λ_i are not differentiable (only directionally), but any *symmetric* function of the cluster
   (its sum, its mean) is, and the formula above summed over the cluster equals the trace of the
   cluster's projected perturbation: it does not depend on which basis of the eigenspace the solver
-  returned, so such functions get exact gradients. :func:`cluster_means` builds them.
+  returned, so such functions get exact gradients. :func:`cluster_means` builds them. A
+  symmetric function sends the same gradient to every member of the cluster; a backward pass
+  whose incoming gradient differs across a cluster's members (λ₁ alone of a repeated pair), or
+  reaches a cluster cut by k, raises :class:`ClusterGradientError`.
 * eigenvectors (simple eigenvalues only): the bordered system
   [[K − λM, Mv], [(Mv)ᵀ, 0]] [z; μ] = [∂L/∂v; 0] gives the adjoint z (Nelson's normalisation
-  vᵀMv = 1 enters through −½ (∂L/∂v · v) v dM v). Asking for the gradient of an eigenvector in a
-  repeated cluster raises :class:`~torchfem.TorchFEMError`.
+  vᵀMv = 1 enters through −½ (∂L/∂v · v) v dM v). The gradient of an eigenvector in a repeated
+  cluster raises :class:`ClusterGradientError` too.
+
+Both are first-order only (see :mod:`torchfem.linalg.autograd`).
 
 Eigenvector signs are fixed by a deterministic reference vector (vᵀw > 0), so they vary smoothly
 with the parameters.
@@ -27,36 +32,84 @@ with the parameters.
 from __future__ import annotations
 
 import warnings
-from typing import NamedTuple
+from dataclasses import dataclass
 
 import numpy as np
 import torch
 
-from ..errors import ConvergenceError, TorchFEMError
-from .backends import choose_backend, factorize
+from ..errors import TorchFEMError
+from .autograd import once_differentiable
 from .pattern import SparsePattern
-
-#: Up to this many unknowns ``backend="auto"`` factorizes K − σM with SuperLU (see _solve_pairs).
-EIGEN_SPLU_DOFS = 10_000
+from .shift_invert import ARPACK_MAXITER, default_shift, sign_reference, solve_pairs
 
 #: Default relative tolerance below which neighbouring eigenvalues count as one repeated cluster.
 CLUSTER_RTOL = 1e-6
+
+#: What :func:`eigsh` and :meth:`torchfem.Modal.modes` do when the k-th eigenvalue's repeated
+#: cluster continues beyond k.
+CUT_CLUSTER_POLICIES = ("warn", "drop", "raise")
 
 
 class ClusterCutWarning(UserWarning):
     """The last requested eigenvalue belongs to a repeated cluster that continues beyond it.
 
-    A caller that handles clusters itself (requests spare eigenpairs and drops a cut trailing
-    cluster) can silence exactly this warning with ``warnings.simplefilter("ignore",
-    ClusterCutWarning)``."""
+    ``cut_cluster="drop"`` returns whole clusters only (the cut members are left out) and
+    ``cut_cluster="raise"`` refuses; both replace this warning."""
 
 
-class Eigenpairs(NamedTuple):
-    """Result of :func:`eigsh`: ``eigenvalues`` (k,) ascending, ``eigenvectors`` (n, k)
-    M-orthonormal (VᵀMV = I)."""
+class ClusterGradientError(TorchFEMError):
+    """A backward pass asked for the gradient of one member of a repeated eigenvalue cluster
+    (or of its eigenvector), which does not exist; symmetric functions of the whole cluster
+    (sum, mean, :func:`cluster_means`) have one."""
+
+
+@dataclass(frozen=True)
+class Eigenpairs:
+    """Result of :func:`eigsh`.
+
+    Attributes
+    ----------
+    eigenvalues : (k,) ascending; carries gradients to K's and M's values.
+    eigenvectors : (n, k) M-orthonormal (VᵀMV = I); carries gradients (simple eigenvalues).
+    clusters : index tuples of repeated eigenvalues among the returned ones (two or more
+        members each; see :func:`eigenvalue_clusters`).
+    cut : indices, in the requested numbering 0 … k−1, of the members of the last cluster when
+        it continues beyond the k requested; () when every cluster is whole. With
+        ``cut_cluster="drop"`` these are the pairs left out, so ``len(eigenvalues) = k −
+        len(cut)``.
+    backend : factorization of K − σM (``"splu"``, ``"pardiso"`` …, or ``"dense"`` for tiny
+        problems solved by LAPACK).
+    sigma : the shift used (None for a dense solve).
+    iterations : shift-invert solves (K − σM)⁻¹ b ARPACK made (its Lanczos steps; 0 dense).
+    residual : largest relative residual ‖Kv − λMv‖ / (‖Kv‖ + (|λ| + |σ|) ‖Mv‖) of the
+        returned pairs (checked ≤ 1e-6).
+
+    Unpacks as ``eigenvalues, eigenvectors = eigsh(...)``.
+    """
 
     eigenvalues: torch.Tensor
     eigenvectors: torch.Tensor
+    clusters: tuple[tuple[int, ...], ...] = ()
+    cut: tuple[int, ...] = ()
+    backend: str = ""
+    sigma: float | None = None
+    iterations: int = 0
+    residual: float = 0.0
+
+    def __iter__(self):
+        return iter((self.eigenvalues, self.eigenvectors))
+
+
+@dataclass(frozen=True)
+class _Spectrum:
+    """What the forward pass learnt besides the tensors (clusters in the requested k)."""
+
+    clusters: tuple[tuple[int, ...], ...]
+    cut: tuple[int, ...]
+    backend: str
+    sigma: float | None
+    iterations: int
+    residual: float
 
 
 def eigsh(
@@ -68,7 +121,9 @@ def eigsh(
     sigma: float | None = None,
     backend: str = "auto",
     tol: float = 0.0,
+    maxiter: int = ARPACK_MAXITER,
     cluster_rtol: float = CLUSTER_RTOL,
+    cut_cluster: str = "warn",
     mass_block: int = 1,
     **context,
 ) -> Eigenpairs:
@@ -86,9 +141,14 @@ def eigsh(
         needs an indefinite solver (``backend="auto"`` then uses ``"splu"``).
     backend : factorization backend for K − σM (see :func:`torchfem.linalg.available_backends`).
     tol : ARPACK's relative tolerance (0 = machine precision).
+    maxiter : ARPACK's restarts before it gives up with :class:`~torchfem.ConvergenceError`.
     cluster_rtol : relative gap below which eigenvalues count as repeated (see
-        :func:`eigenvalue_clusters`); used to warn when the k-th eigenvalue's cluster continues
-        beyond k, and to refuse eigenvector gradients in clusters.
+        :func:`eigenvalue_clusters`); used for ``cut_cluster`` and to refuse gradients of single
+        cluster members.
+    cut_cluster : when the k-th eigenvalue's cluster continues beyond k: ``"warn"``
+        (:class:`ClusterCutWarning`, the k pairs are returned), ``"drop"`` (the cut members are
+        left out: every returned cluster is whole, fewer than k pairs come back) or ``"raise"``
+        (:class:`~torchfem.TorchFEMError`).
     mass_block : b > 1 declares M = M₁ ⊗ I_b (one scalar mass matrix per displacement component,
         dofs interleaved node·b + axis, as for any element mass ρ∫NᵀN with isotropic density):
         ARPACK's M-products, ~4 per solve, then use the b²-times smaller M₁ (2–3× faster on a
@@ -100,13 +160,14 @@ def eigsh(
     -------
     Eigenpairs
         ``eigenvalues`` (k,) ascending (rad²/s² for stiffness in N/m and mass in kg) and
-        ``eigenvectors`` (n, k) with VᵀMV = I. Both carry gradients to ``K`` and ``M``.
+        ``eigenvectors`` (n, k) with VᵀMV = I, both carrying gradients to ``K`` and ``M``, with
+        the clusters, the cut and the solver's statistics.
 
     Notes
     -----
     Individual members of a repeated cluster are not differentiable: use symmetric functions of
-    the whole cluster (sum, mean, :func:`cluster_means`). Request enough eigenpairs to contain
-    whole clusters; a warning says when the k-th eigenvalue's cluster is cut.
+    the whole cluster (sum, mean, :func:`cluster_means`); a backward pass through one member
+    raises :class:`ClusterGradientError`. Request enough eigenpairs to contain whole clusters.
 
     Example
     -------
@@ -116,9 +177,19 @@ def eigsh(
     >>> pattern = SparsePattern(crow, col, torch.tensor([0, 0, 1, 1]), 2)
     >>> K = torch.tensor([2.0, -1.0, -1.0, 2.0], dtype=torch.float64)
     >>> M = torch.tensor([1.0, 0.0, 0.0, 1.0], dtype=torch.float64)
-    >>> round(float(eigsh(pattern, K, M, 1).eigenvalues[0]), 6)
-    1.0
+    >>> pairs = eigsh(pattern, K, M, 1)
+    >>> round(float(pairs.eigenvalues[0]), 6), pairs.backend
+    (1.0, 'dense')
     """
+    opts = _options(pattern, K, M, k, sigma, backend, tol, maxiter, cluster_rtol, mass_block)
+    check_cut_policy(cut_cluster)
+    pairs = _eigsh(pattern, K, M, int(k), opts, context)
+    label = f"eigenvalue {k - 1} belongs to a repeated cluster that continues beyond the {k}"
+    return apply_cut_policy(pairs, cut_cluster, label, "request more eigenpairs")
+
+
+def _options(pattern, K, M, k, sigma, backend, tol, maxiter, cluster_rtol, mass_block) -> dict:
+    """The checked options of :func:`eigsh` as the dict its forward pass reads."""
     n = pattern.n
     if not isinstance(k, int | np.integer) or isinstance(k, bool) or not 1 <= k < n:
         raise TorchFEMError(f"k must be an integer in [1, {n - 1}] for an {n}×{n} matrix, got {k}")
@@ -131,33 +202,68 @@ def eigsh(
             raise TorchFEMError(f"{name} has NaN or inf entries: check the design parameters")
     if sigma is not None and not np.isfinite(sigma):
         raise TorchFEMError(f"sigma must be a finite number, got {sigma}")
+    if not (np.isfinite(tol) and 0 <= tol < 1):
+        raise TorchFEMError(f"tol must be in [0, 1) (0: machine precision), got {tol}")
+    if not isinstance(maxiter, int | np.integer) or isinstance(maxiter, bool) or maxiter < 1:
+        raise TorchFEMError(f"maxiter must be a positive integer, got {maxiter!r}")
     if cluster_rtol < 0:
         raise TorchFEMError(f"cluster_rtol must be non-negative, got {cluster_rtol}")
     if not isinstance(mass_block, int | np.integer) or mass_block < 1 or n % mass_block:
         raise TorchFEMError(
             f"mass_block must be a positive integer dividing n = {n}, got {mass_block!r}"
         )
-    pairs, info = _eigsh(
-        pattern, K, M, int(k), sigma, backend, tol, cluster_rtol, context, int(mass_block)
-    )
-    if info["cut_cluster"]:
-        warnings.warn(
-            f"eigenvalue {k - 1} belongs to a repeated cluster that continues beyond the {k} "
-            "requested: request more eigenpairs so that whole clusters are returned",
-            ClusterCutWarning,
-            stacklevel=2,
+    return {
+        "sigma": None if sigma is None else float(sigma),
+        "backend": backend,
+        "tol": float(tol),
+        "maxiter": int(maxiter),
+        "cluster_rtol": float(cluster_rtol),
+        "mass_block": int(mass_block),
+    }
+
+
+def _eigsh(pattern, K, M, k, opts, context) -> Eigenpairs:
+    """:func:`eigsh` without input checks and without the cut-cluster policy."""
+    lam, V, spectrum = _Eigsh.apply(K, M.to(K.dtype), pattern, k, opts, context)
+    return Eigenpairs(lam, V, **vars(spectrum))
+
+
+def check_cut_policy(policy: str) -> None:
+    if policy not in CUT_CLUSTER_POLICIES:
+        raise TorchFEMError(
+            f"cut_cluster must be one of {', '.join(map(repr, CUT_CLUSTER_POLICIES))}, "
+            f"got {policy!r}"
         )
-    return pairs
 
 
-def _eigsh(pattern, K, M, k, sigma, backend, tol, cluster_rtol, context, mass_block=1):
-    """:func:`eigsh` without input checks or warnings; also returns the forward's ``info``
-    (``cut_cluster``, ``clusters`` among the k, ``backend``, ``sigma``)."""
-    info: dict = {}
-    opts = {"sigma": sigma, "backend": backend, "tol": tol, "cluster_rtol": cluster_rtol}
-    opts["mass_block"] = mass_block
-    lam, V = _Eigsh.apply(K, M.to(K.dtype), pattern, k, opts, context, info)
-    return Eigenpairs(lam, V), info
+def apply_cut_policy(pairs: Eigenpairs, policy: str, what: str, advice: str) -> Eigenpairs:
+    """``pairs`` after the ``cut_cluster`` policy: unchanged (with a :class:`ClusterCutWarning`
+    for ``"warn"``), without the cut members (``"drop"``), or an error (``"raise"``). ``what``
+    and ``advice`` make the message (e.g. "mode 3 belongs to …", "ask for more modes")."""
+    if not pairs.cut:
+        return pairs
+    if policy == "raise":
+        raise TorchFEMError(f"{what} requested: {advice}, or pass cut_cluster='drop'")
+    if policy == "warn":
+        warnings.warn(
+            f"{what} requested: {advice} so that whole clusters are returned, or pass "
+            "cut_cluster='drop'",
+            ClusterCutWarning,
+            stacklevel=3,
+        )
+        return pairs
+    keep = pairs.cut[0]
+    clusters = tuple(c for c in pairs.clusters if c[-1] < keep)
+    return Eigenpairs(
+        pairs.eigenvalues[:keep],
+        pairs.eigenvectors[:, :keep],
+        clusters,
+        pairs.cut,
+        pairs.backend,
+        pairs.sigma,
+        pairs.iterations,
+        pairs.residual,
+    )
 
 
 def eigenvalue_clusters(
@@ -212,91 +318,36 @@ def cluster_means(
     return out
 
 
-# ---------------------------------------------------------------------------- forward helpers
-def default_shift(pattern: SparsePattern, K: torch.Tensor, M: torch.Tensor) -> float:
-    """A shift just below zero, scaled by max(diag K / diag M) (the order of the largest
-    eigenvalue): K − σM is then positive definite with a condition number near 10⁵ · cond(M),
-    and the eigenvalues nearest σ are the smallest ones. A shift of −1e-8 · scale left rigid-body
-    residuals of free-free quadratic-wedge meshes just above the 1e-6 check."""
-    dK = pattern.diagonal(K).detach().double()
-    dM = pattern.diagonal(M).detach().double()
-    if (dM <= 0).any():
-        raise TorchFEMError("the mass matrix has non-positive diagonal entries: it must be PD")
-    scale = float((dK.abs() / dM).max())
-    return -1e-5 * (scale if scale > 0 else 1.0)
+def _cluster_tolerance(cluster_rtol: float) -> float:
+    """Relative spread of the incoming gradient over a cluster still taken as symmetric: a
+    symmetric function of eigenvalues that differ by up to cluster_rtol sends gradients that
+    differ by about as much (λ₁² + λ₂² sends 2λ₁, 2λ₂)."""
+    return max(10.0 * cluster_rtol, 1e-10)
 
 
-def _sign_reference(n: int) -> np.ndarray:
-    # A fixed generic vector: vᵀw = 0 happens on a measure-zero set of parameters only.
-    return np.random.default_rng(20240613).standard_normal(n)
-
-
-def _block_mass(Ms, b):
-    """M x through M₁ = M[::b, ::b] when M = M₁ ⊗ I_b, as a LinearOperator (see ``mass_block``)."""
-    import scipy.sparse.linalg as ssl
-
-    M1 = Ms[::b, ::b].tocsr()
-    probe = np.random.default_rng(1).standard_normal(Ms.shape[0])
-    full, blocked = Ms @ probe, (M1 @ probe.reshape(-1, b)).reshape(-1)
-    if np.linalg.norm(full - blocked) > 1e-12 * np.linalg.norm(full):
-        raise TorchFEMError(
-            f"mass_block={b}: M is not a scalar mass matrix times I_{b} with interleaved dofs"
-        )
-
-    def matvec(x):
-        return (M1 @ x.reshape(-1, b)).reshape(x.shape)
-
-    return ssl.LinearOperator(Ms.shape, matvec=matvec, dtype=np.float64)
-
-
-def _solve_pairs(pattern, K, M, k, sigma, backend, tol, context, mass_block=1):
-    """Eigenvalues (k,) ascending and M-orthonormal eigenvectors (n, k), numpy float64."""
-    import scipy.linalg as sla
-    import scipy.sparse.linalg as ssl
-
-    n = pattern.n
-    Ks, Ms = pattern.scipy(K), pattern.scipy(M)
-    if k >= n - 1:  # ARPACK needs k < n − 1 (here k may include the cluster probe): go dense
-        lam, V = sla.eigh(Ks.toarray(), Ms.toarray())
-        return lam[:k], V[:, :k], "dense", None
-    if sigma is None:
-        sigma = default_shift(pattern, K, M)
-    if backend == "auto":
-        # ARPACK makes ~40 single-vector solves: below ~10k dofs SuperLU's solve latency beats
-        # PARDISO's threaded one (measured on 2 loaded cores: 2 ms vs 50 ms at 3k dofs; even at
-        # 17k dofs). PARDISO here runs in SPD mode, so a shift inside the spectrum needs an LU.
-        small = pattern.n <= EIGEN_SPLU_DOFS
-        backend = "splu" if sigma > 0 or small else choose_backend(pattern, K, **context)
-    solver = factorize(pattern, K - sigma * M, backend, **context)
-    like = K.detach()
-
-    def op(b):
-        return solver.solve(torch.from_numpy(np.ascontiguousarray(b)).to(like)).cpu().numpy()
-
-    opinv = ssl.LinearOperator((n, n), matvec=op, dtype=np.float64)
-    v0 = np.random.default_rng(0).standard_normal(n)  # deterministic: reproducible modes
-    Mop = Ms if mass_block == 1 else _block_mass(Ms, mass_block)
-    try:
-        lam, V = ssl.eigsh(Ks, k=k, M=Mop, sigma=sigma, which="LM", OPinv=opinv, tol=tol, v0=v0)
-    except ssl.ArpackNoConvergence as exc:
-        raise ConvergenceError(
-            f"ARPACK found only {len(exc.eigenvalues)} of {k} eigenpairs; raise tol or change sigma"
-        ) from None
-    # Rayleigh–Ritz on the computed subspace: exact M-orthonormality, best eigenvalues in it.
-    KV, MV = Ks @ V, Ms @ V
-    Kr, Mr = V.T @ KV, V.T @ MV
-    lam, Q = sla.eigh(0.5 * (Kr + Kr.T), 0.5 * (Mr + Mr.T))
-    V = V @ Q
-    res = np.linalg.norm(KV @ Q - (MV @ Q) * lam, axis=0)
-    ref = np.linalg.norm(KV @ Q, axis=0) + (np.abs(lam) + abs(sigma)) * np.linalg.norm(
-        MV @ Q, axis=0
-    )
-    worst = float((res / ref).max())
-    if not np.isfinite(worst) or worst > 1e-6:
-        raise ConvergenceError(
-            f"eigenpairs not converged: relative residual {worst:.1e} (backend {solver.name})"
-        )
-    return lam, V, solver.name, sigma
+def _check_cluster_gradient(grad_lam, clusters, cut, rtol) -> None:
+    """Raise :class:`ClusterGradientError` unless ``grad_lam`` (k,) is the gradient of a
+    symmetric function on every cluster: equal on the members of a whole cluster, zero on a
+    cut one (whose missing members the caller cannot see)."""
+    for c in clusters:
+        g = grad_lam[list(c)]
+        if cut and c == cut:
+            if (g != 0).any():
+                raise ClusterGradientError(
+                    f"eigenvalue {c[0] if len(c) == 1 else c} belongs to a repeated cluster that "
+                    "continues beyond the eigenpairs computed: it has no gradient; request more "
+                    "eigenpairs and differentiate a symmetric function of the whole cluster (its "
+                    "sum or mean, cluster_means)"
+                )
+            continue
+        scale = float(g.abs().max())
+        if scale > 0 and float(g.max() - g.min()) > rtol * scale:
+            raise ClusterGradientError(
+                f"the gradient reaches the repeated eigenvalues {c} unequally "
+                f"({', '.join(f'{float(v):.3g}' for v in g)}): a single member of a cluster "
+                "has no gradient; differentiate a symmetric function of the whole cluster "
+                "(its sum or mean, cluster_means / Modes.cluster_means)"
+            )
 
 
 class _Eigsh(torch.autograd.Function):
@@ -304,39 +355,42 @@ class _Eigsh(torch.autograd.Function):
     on the pattern's nonzeros (see the module docstring)."""
 
     @staticmethod
-    def forward(ctx, K, M, pattern, k, opts, context, info):
+    def forward(ctx, K, M, pattern, k, opts, context):
         n = pattern.n
         probe = min(k + 1, n)  # one extra pair tells whether the k-th cluster is cut
-        solve_opts = (opts["sigma"], opts["backend"], opts["tol"], context)
-        lam, V, name, sigma_used = _solve_pairs(
-            pattern, K, M, probe, *solve_opts, opts.get("mass_block", 1)
+        lam, V, name, sigma_used, solves, residual = solve_pairs(
+            pattern, K, M, probe, opts, context
         )
-        V = V * np.where(_sign_reference(n) @ V < 0, -1.0, 1.0)
-        rtol = opts["cluster_rtol"]
+        V = V * np.where(sign_reference(n) @ V < 0, -1.0, 1.0)
         # Rigid-body modes come out at round-off level (~1e-16 of the largest eigenvalue, whose
-        # order is s = max diag K / diag M), not exactly zero: a floor of 1e-12 s groups them.
+        # order is s = max diag K / diag M), not exactly zero: a floor of 1e-9 s groups them.
         atol = 1e-4 * abs(default_shift(pattern, K, M))
-        clusters = eigenvalue_clusters(torch.from_numpy(lam), rtol, atol)
-        info["cut_cluster"] = probe > k and any(k - 1 in c and k in c for c in clusters)
+        clusters = eigenvalue_clusters(torch.from_numpy(lam), opts["cluster_rtol"], atol)
+        cut_group = next((c for c in clusters if k - 1 in c and k in c), ()) if probe > k else ()
+        cut = tuple(i for i in cut_group if i < k)
+        # every cluster among the k, cut ones truncated (a truncated one may be a single index)
+        in_k = tuple(tuple(i for i in c if i < k) for c in clusters if c[0] < k)
         lam_t = torch.from_numpy(lam[:k]).to(dtype=K.dtype, device=K.device)
         V_t = torch.from_numpy(np.ascontiguousarray(V[:, :k])).to(dtype=K.dtype, device=K.device)
-        ctx.pattern, ctx.backend_name = pattern, name
-        ctx.clusters = tuple(tuple(i for i in c if i < k) for c in clusters if c[0] < k)
-        info.update(
-            clusters=tuple(c for c in ctx.clusters if len(c) > 1), backend=name, sigma=sigma_used
-        )
+        ctx.pattern, ctx.clusters, ctx.cut = pattern, in_k, cut
+        ctx.rtol = _cluster_tolerance(opts["cluster_rtol"])
         ctx.save_for_backward(K, M, lam_t, V_t)
         ctx.set_materialize_grads(False)
-        return lam_t, V_t
+        spectrum = _Spectrum(
+            tuple(c for c in in_k if len(c) > 1), cut, name, sigma_used, solves, residual
+        )
+        return lam_t, V_t, spectrum
 
     @staticmethod
-    def backward(ctx, grad_lam, grad_V):
+    @once_differentiable
+    def backward(ctx, grad_lam, grad_V, _):
         K, M, lam, V = ctx.saved_tensors
         pattern: SparsePattern = ctx.pattern
         row, col = pattern.row, pattern.col
         gK = torch.zeros_like(K)
         gM = torch.zeros_like(M)
         if grad_lam is not None:
+            _check_cluster_gradient(grad_lam, ctx.clusters, ctx.cut, ctx.rtol)
             for i in torch.nonzero(grad_lam).reshape(-1).tolist():
                 vv = V[row, i] * V[col, i]
                 gK = gK + grad_lam[i] * vv
@@ -346,17 +400,17 @@ class _Eigsh(torch.autograd.Function):
             for i in active:
                 cluster = next((c for c in ctx.clusters if i in c), None)
                 if cluster is not None:
-                    raise TorchFEMError(
-                        f"eigenvector {i} belongs to the repeated cluster {cluster}: its "
-                        "eigenvectors are not unique and have no gradient; use functions that do "
-                        "not depend on the basis of the eigenspace"
+                    raise ClusterGradientError(
+                        f"eigenvector {i} belongs to the repeated cluster {cluster}"
+                        f"{' (cut by k)' if i in ctx.cut else ''}: its eigenvectors are not "
+                        "unique and have no gradient; use functions that do not depend on the "
+                        "basis of the eigenspace"
                     )
                 dK, dM = _eigenvector_adjoint(pattern, K, M, lam[i], V[:, i], grad_V[:, i])
                 gK, gM = gK + dK, gM + dM
         return (
             gK if ctx.needs_input_grad[0] else None,
             gM if ctx.needs_input_grad[1] else None,
-            None,
             None,
             None,
             None,

@@ -71,6 +71,21 @@ class ConstrainedOptimizer(torch.optim.Optimizer):
     ``upper`` and any other per-group hyperparameter expanded to (n,).
     """
 
+    # torch.optim.Optimizer wraps these four in torch._disable_dynamo, whose first call imports
+    # torch._dynamo (1.5 s or more, most of a small run's start-up). They are never traced here,
+    # so the functions themselves (functools.wraps keeps them as __wrapped__) do the same work.
+    def add_param_group(self, param_group: dict) -> None:
+        torch.optim.Optimizer.add_param_group.__wrapped__(self, param_group)
+
+    def state_dict(self) -> dict:
+        return torch.optim.Optimizer.state_dict.__wrapped__(self)
+
+    def load_state_dict(self, state_dict: dict) -> None:
+        torch.optim.Optimizer.load_state_dict.__wrapped__(self, state_dict)
+
+    def zero_grad(self, set_to_none: bool = True) -> None:
+        torch.optim.Optimizer.zero_grad.__wrapped__(self, set_to_none)
+
     def _params(self) -> list[torch.Tensor]:
         return [p for group in self.param_groups for p in group["params"]]
 

@@ -97,7 +97,7 @@ class Problem(Config):
     cell_size : cell edge length (model units).
     volfrac : upper volume bound v_max (fraction of the whole domain).
     vmin : lower volume bound (self-weight problems need vmin > 0).
-    penal : penalization exponent p of the interpolation law.
+    penal : penalization exponent p of the interpolation law (1 to 10; SIMP uses 3).
     interpolation : stiffness law: ``"simp"``, ``"ramp"`` or ``"pedersen"`` (Pedersen's
         low-density law for self-weight, Martínez et al. 2015 eq. 3).
     E0 : Young's modulus of the solid.
@@ -132,7 +132,7 @@ class Problem(Config):
     cell_size: PositiveFloat = 1.0
     volfrac: Fraction = 0.5
     vmin: Annotated[float, Field(ge=0, lt=1)] = 0.0
-    penal: Annotated[float, Field(ge=1)] = 3.0
+    penal: Annotated[float, Field(ge=1, le=10)] = 3.0
     interpolation: Literal["simp", "ramp", "pedersen"] = "simp"
     E0: PositiveFloat = 1.0
     E_min: NonNegativeFloat = 1e-9

@@ -220,7 +220,7 @@ def run(
         leave=False,
     )
     iter_times = []
-    with ckpt.guard():
+    with ckpt.guard(), bar:  # the bar is cleared however the loop ends
         while it < problem.max_iter and not converged:
             t0 = time.perf_counter()
             evals: list = []
@@ -244,7 +244,6 @@ def run(
                 info = {"change": change, "compliance": history["compliance"][-1]}
                 callback(it, ev["x_phys"], info)
             ckpt.step(it, snapshot, last=converged or it == problem.max_iter)
-    bar.close()
     with torch.no_grad():
         x_phys, _ = model.physical(x)
     shape = tuple(problem.shape)

@@ -31,6 +31,12 @@ def oc_update(x, dc, g, dv, lower, upper, move, *, l1=0.0, l2=1e9, tol=1e-3):
     if not bool((dv > 0).all()):
         raise TorchFEMError("OC needs a constraint whose gradient is positive in every variable")
     ratio = torch.clamp(-dc, min=0) / dv
+    if not bool((ratio > 0).any()):
+        raise TorchFEMError(
+            "OC found no descent direction: the objective's gradient is zero or positive in "
+            "every variable (an interpolation that underflows, e.g. a huge penalization, does "
+            "this)"
+        )
     lo = torch.maximum(lower, x - move)
     hi = torch.minimum(upper, x + move)
     g0 = float(g) - float(dv @ x)

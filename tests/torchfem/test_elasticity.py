@@ -139,8 +139,10 @@ def test_mesh_cell_matrices_are_kept_unless_they_carry_gradients():
     E = torch.tensor(2.0, requires_grad=True)
     graded = Elasticity(mesh, Isotropic(E=E, nu=0.3))
     for _ in range(2):  # a cached graph would fail on the second backward
-        graded.element_stiffness().sum().backward()
-    assert E.grad is not None
+        graded.element_stiffness().diagonal(dim1=1, dim2=2).sum().backward()
+    # K is linear in E: each backward adds d(tr K)/dE = tr K(E = 2) / 2
+    trace = K1.diagonal(dim1=1, dim2=2).sum()
+    torch.testing.assert_close(E.grad, trace, rtol=1e-13, atol=0)
 
 
 @pytest.mark.parametrize("shape", [(6, 4), (3, 2, 2)])

@@ -390,22 +390,27 @@ def cantilever_tip(mesh):
 
 
 @pytest.mark.parametrize(
-    "convert", [lambda g: hex_to_tetra(g, 2), lambda g: hex_to_wedge(g, 2)], ids=["T10", "W15"]
+    "convert, expected",
+    [
+        (lambda g: hex_to_tetra(g, 2), (-0.04472, -0.02421, -0.01096)),
+        (lambda g: hex_to_wedge(g, 2), (-0.03909, -0.02110, -0.01063)),
+    ],
+    ids=["T10", "W15"],
 )
-def test_quadratic_cantilever_converges_to_timoshenko(convert):
+def test_quadratic_cantilever_converges_to_timoshenko(convert, expected):
     """Tip deflection on refined meshes (hex grids 5×1×1, 10×1×1, 20×2×2 split into T10 or W15;
-    measured: T10 −4.5 %, −2.4 %, −1.1 %; W15 −3.9 %, −2.1 %, −1.1 %; 40×4×4 gives −0.8 % for
-    both). The error to Timoshenko's deflection falls with refinement and ends within 2 %. (The
-    clamped 3D beam is slightly stiffer than beam theory, so the limit lies just below.)"""
+    40×4×4 gives −0.8 % for both): the signed error to Timoshenko's deflection, held at the
+    measured values, falls with refinement to about −1.1 %. (The clamped 3D beam is slightly
+    stiffer than beam theory, so the limit lies just below.)"""
     ref = timoshenko_tip_deflection(1.0, 10.0, 1000.0, 0.3, 1.0, 1.0)
     errors = []
     for shape in ((5, 1, 1), (10, 1, 1), (20, 2, 2)):
         g = Grid(shape, cell_size=(10.0 / shape[0], 1.0 / shape[1], 1.0 / shape[2]))
         tip, total = cantilever_tip(convert(g))
         assert total == pytest.approx(-1.0, rel=1e-12)  # consistent loads sum to the force
-        errors.append(abs(tip - ref) / ref)
-    assert errors[2] < errors[1] < errors[0]
-    assert errors[2] < 0.02, errors
+        errors.append((tip - ref) / ref)
+    assert errors == pytest.approx(expected, abs=1e-5)
+    assert abs(errors[2]) < abs(errors[1]) < abs(errors[0])
 
 
 # ---------------------------------------------------------------- mesh conversions
@@ -428,7 +433,11 @@ def test_conversions_keep_nodes_volume_and_conformity():
         assert mesh.n_cells == n_cells
         assert torch.equal(mesh.nodes[: g.n_nodes], g.nodes)  # corner numbering kept
         assert float(mesh.volumes().sum()) == pytest.approx(1.5 * 0.8 * 0.6, rel=1e-14)
-        assert float(mesh.volumes().min()) > 0
+        # a Kuhn split gives 6 tets, a prism split 2 wedges, of equal volume per hexahedron
+        share = 0.5 * 0.4 * 0.3 / (n_cells // g.n_cells)
+        torch.testing.assert_close(
+            mesh.volumes(), torch.full((n_cells,), share, dtype=g.dtype), rtol=1e-13, atol=0
+        )
     # T10 of a Kuhn split is the regular refinement: (2·3+1)(2·2+1)(2·2+1) nodes
     assert hex_to_tetra(g, 2).n_nodes == 7 * 5 * 5
     # a hexahedron numbered from another corner makes the split non-conforming: caught

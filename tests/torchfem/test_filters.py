@@ -149,10 +149,11 @@ def test_interpolation_gradcheck():
         assert torch.autograd.gradcheck(law, (x,))
 
 
-def test_pedersen_gradient_at_zero_is_finite():
-    x = torch.zeros(3, requires_grad=True)
-    pedersen(x).sum().backward()
-    assert torch.isfinite(x.grad).all() and (x.grad > 0).all()
+def test_pedersen_gradient_at_zero_is_the_linear_branch_slope():
+    """Below mu the law is E_min + x mu^(p-1) (E0 - E_min): slope mu^(p-1) (E0 - E_min) at 0."""
+    x = torch.zeros(3, dtype=torch.float64, requires_grad=True)
+    pedersen(x, 3.0, 0.25, E_min=1e-9).sum().backward()
+    torch.testing.assert_close(x.grad, torch.full((3,), 0.25**2 * (1 - 1e-9), dtype=torch.float64))
 
 
 def test_stencil_equals_sparse_on_all_offsets():

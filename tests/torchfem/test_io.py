@@ -12,6 +12,7 @@ import torch
 from torchfem import Elasticity, Grid, Isotropic, Mesh, TorchFEMError
 from torchfem.io import read_mesh, read_mesh_compact, write_mesh
 from torchfem.mesh_tools import hex_to_tetra, hex_to_wedge
+from torchfem.verification import timoshenko_tip_deflection
 
 
 def shuffled(mesh, seed=0):
@@ -240,4 +241,7 @@ def test_pyvista_hexbeam_read_and_solved():
     theirs = tip(beam)
     assert theirs[0] == pytest.approx(ours[0], rel=1e-10)
     assert theirs[1] == pytest.approx(ours[1], rel=1e-10)
-    assert theirs[0] > 0
+    # fully integrated H8 on 2 × 2 × 10 is too stiff in bending (measured −14.3 %), and no
+    # more than 15 % below Timoshenko's tip deflection of the 5 × 1 × 1 beam under P = 1
+    timoshenko = timoshenko_tip_deflection(1.0, 5.0, 1000.0, 0.3, 1.0, 1.0)
+    assert 0.85 * timoshenko < theirs[0] < timoshenko

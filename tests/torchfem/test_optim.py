@@ -94,19 +94,26 @@ def test_gcmma_and_mma_two_constraints_against_slsqp():
 
 def test_gcmma_inner_loop_makes_steps_conservative():
     """From a far start MMA's plain approximation overshoots; GCMMA's inner loop corrects it and
-    the objective decreases monotonically among feasible iterates."""
-    x = torch.tensor([0.2], requires_grad=True)
-    opt = GCMMA([x], lower=0.0, upper=10.0)
-    values = []
-    used_inner = 0
-    for _ in range(25):
-        values.append(float(opt.step(lambda: ((x[0] - 7) ** 4 - 3 * x[0], None))))
-        used_inner += opt.last["inner"]
-        assert opt.last["conservative"]
-    assert used_inner > 0
+    the objective decreases monotonically among feasible iterates. Without inner iterations
+    (``max_inner=0``: the plain approximation) steps are not conservative and f rises."""
+
+    def run(max_inner):
+        x = torch.tensor([0.2], requires_grad=True)
+        opt = GCMMA([x], lower=0.0, upper=10.0, max_inner=max_inner)
+        values, conservative = [], []
+        for _ in range(25):
+            values.append(float(opt.step(lambda: ((x[0] - 7) ** 4 - 3 * x[0], None))))
+            conservative.append(opt.last["conservative"])
+        return x, values, conservative
+
+    x, values, conservative = run(15)
+    assert all(conservative)
     assert all(b <= a + 1e-6 for a, b in zip(values, values[1:], strict=False))
     xstar = 7 + (3 / 4) ** (1 / 3)
     assert abs(float(x.detach()) - xstar) < 1e-4
+    _, plain, plain_conservative = run(0)
+    assert sum(plain_conservative) < 25 // 2
+    assert any(b > a + 1.0 for a, b in zip(plain, plain[1:], strict=False))
 
 
 def test_oc_reciprocal_weights():

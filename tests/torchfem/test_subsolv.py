@@ -83,9 +83,11 @@ def test_dual_and_primal_dual_agree(n):
     # both solve the same convex problem; the dual is exact at active bounds, the barrier
     # method is within its final barrier parameter, so the dual's objective is not worse
     fd, fp = objective(sp, xd, yd), objective(sp, xp, yp)
-    assert fd <= fp + 1e-9 and abs(fd - fp) < 1e-3 * abs(fp)
+    # measured at n = 5000 (the larger gap: gradients of size 1/n against epsimin = 1e-7):
+    # objectives 3.8e-5 apart relative, multipliers 3.4e-3, mean |Δx| 2.9e-4
+    assert fd <= fp + 1e-9 and abs(fd - fp) < 1e-4 * abs(fp)
     assert kkt(sp, xd, yd, lamd) < 1e-8
-    torch.testing.assert_close(lamd, lamp, rtol=0.05, atol=1e-6)
+    torch.testing.assert_close(lamd, lamp, rtol=1e-2, atol=1e-6)
     assert float((xd - xp).abs().mean()) < 1e-3
 
 

@@ -67,7 +67,7 @@ def test_reaches_reachable_targets_and_counts_evaluations(method, subspace):
     assert r.n_full + r.n_sub == prob.calls - 1  # the check above is the one extra call
     if subspace:
         assert r.outer_iterations >= 1 and r.n_full == r.outer_iterations
-        assert r.n_sub > 0
+        assert r.n_sub >= r.iterations >= 1  # every accepted step is one evaluation or more
     else:
         assert r.n_sub == 0 and r.outer_iterations == 0
 
@@ -166,7 +166,9 @@ def test_transported_curvature_is_the_change_of_variables():
     # a property without gradient in the new subspace: its β keeps the mean curvature scale
     G_new[1, 1] = 0.0
     H_new = _transport(H, G_old, G_new)
-    assert float(H_new[1, 1]) > 0 and float(H_new[1, [0, 2]].abs().max()) == 0.0
+    mean_scale = 0.5 * float(H_new[0, 0] + H_new[2, 2])  # the reached coordinates' mean
+    assert float(H_new[1, 1]) == pytest.approx(mean_scale, rel=1e-14)
+    assert float(H_new[1, [0, 2]].abs().max()) == 0.0
     assert bool((torch.linalg.eigvalsh(H_new) > 0).all())
 
 

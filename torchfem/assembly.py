@@ -305,11 +305,13 @@ class _ScaledValues(torch.autograd.Function):
 
     @staticmethod
     def forward(ctx, scale, fmap, Ke0, assembler):
-        ctx.Ke0, ctx.assembler = Ke0, assembler
+        ctx.assembler = assembler
+        ctx.save_for_backward(Ke0)
         with warnings.catch_warnings():
             warnings.simplefilter("ignore", UserWarning)
             return torch.mv(fmap, scale)  # the CSR mat-vec kernel, not a sparse-dense matmul
 
     @staticmethod
-    def backward(ctx, g):
-        return ctx.assembler._scatter_back(g, ctx.Ke0), None, None, None
+    def backward(ctx, g):  # linear torch code: second derivatives through it are exact
+        (Ke0,) = ctx.saved_tensors
+        return ctx.assembler._scatter_back(g, Ke0), None, None, None

@@ -34,6 +34,7 @@ import warnings
 import torch
 
 from .errors import TorchFEMError
+from .linalg.autograd import once_differentiable
 from .mesh import Grid, Mesh
 
 __all__ = [
@@ -168,16 +169,19 @@ def _flat(x: torch.Tensor, n: int) -> torch.Tensor:
 
 
 class _Smooth(torch.autograd.Function):
-    """y = H x / Hs; backward: H (g / Hs) (H is symmetric)."""
+    """y = H x / Hs; backward: H (g / Hs) (H is symmetric). The backward is linear torch code,
+    so second derivatives through it are exact (and zero in x)."""
 
     @staticmethod
     def forward(ctx, x, H, Hs):
-        ctx.H, ctx.Hs = H, Hs
+        ctx.H = H
+        ctx.save_for_backward(Hs)
         return H(x) / Hs
 
     @staticmethod
     def backward(ctx, g):
-        return ctx.H(g / ctx.Hs), None, None
+        (Hs,) = ctx.saved_tensors
+        return ctx.H(g / Hs), None, None
 
 
 class _SensitivityHook(torch.autograd.Function):
@@ -185,14 +189,15 @@ class _SensitivityHook(torch.autograd.Function):
 
     @staticmethod
     def forward(ctx, x, H, Hs, eps):
-        ctx.H, ctx.Hs, ctx.eps = H, Hs, eps
-        ctx.save_for_backward(x)
+        ctx.H, ctx.eps = H, eps
+        ctx.save_for_backward(x, Hs)
         return x.clone()
 
     @staticmethod
+    @once_differentiable  # the filtered sensitivity is not the gradient of any function
     def backward(ctx, g):
-        (x,) = ctx.saved_tensors
-        return ctx.H(x * g) / ctx.Hs / torch.clamp(x, min=ctx.eps), None, None, None
+        x, Hs = ctx.saved_tensors
+        return ctx.H(x * g) / Hs / torch.clamp(x, min=ctx.eps), None, None, None
 
 
 class _Filter(torch.nn.Module):

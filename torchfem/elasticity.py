@@ -5,7 +5,7 @@ coordinates.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from functools import cached_property
 
 import torch
@@ -14,8 +14,9 @@ from . import quantities
 from .assembly import Assembler
 from .boundary import BoundaryConditions
 from .errors import TorchFEMError, UnderConstrainedError
-from .linalg import solve
-from .linalg.backends import default_backend
+from .linalg import SolverDiagnostics, solve_ex
+from .linalg.autograd import once_differentiable
+from .linalg.backends import check_backend, default_backend
 from .materials import Isotropic, Material
 from .mesh import Grid, Mesh
 
@@ -153,7 +154,8 @@ class Elasticity(BoundaryConditions):
 
         Returns
         -------
-        Solution with ``u`` of shape (n_cases, n_nodes, dim).
+        Solution with ``u`` of shape (n_cases, n_nodes, dim) and ``diagnostics`` (the backend
+        that ran, CG iterations and final relative residual of iterative backends).
 
         Notes
         -----
@@ -163,7 +165,7 @@ class Elasticity(BoundaryConditions):
         """
         F = self.forces if forces is None else torch.as_tensor(forces, dtype=self.mesh.dtype)
         F = F.reshape(-1, self.mesh.n_dofs)
-        name = backend or self.backend
+        requested = name = backend or self.backend
         if self._shared_matrix(C, nodes):
             if name == "auto":
                 self.check_constraints_once()
@@ -174,7 +176,7 @@ class Elasticity(BoundaryConditions):
                     structured=True,
                 )
             if name == "multigrid":
-                return self._solve_matrix_free(scale, F)
+                return self._solve_matrix_free(scale, F, requested)
         asm = self.assembler
         Ke = None
         if scale is not None and self._shared_matrix(C, nodes):
@@ -185,18 +187,20 @@ class Elasticity(BoundaryConditions):
             Ke = self.element_stiffness(scale, C=C, nodes=nodes)
             values = asm.values(Ke)
         b = asm.reduce(F).T.contiguous()  # (n_free, n_cases)
-        x = solve(asm.pattern, values, b, name, **self._solver_context(scale, C, nodes, Ke))
+        context = self._solver_context(scale, C, nodes, Ke)
+        x, diagnostics = solve_ex(asm.pattern, values, b, name, **context)
+        diagnostics = replace(diagnostics, requested=requested)
         u = asm.expand(x.T.contiguous())
-        return self._solution(u, F, scale, C, nodes)
+        return self._solution(u, F, scale, C, nodes, diagnostics)
 
-    def _solution(self, u, F, scale, C, nodes) -> Solution:
+    def _solution(self, u, F, scale, C, nodes, diagnostics) -> Solution:
         n = self.mesh.n_nodes
-        return Solution(
-            u.reshape(-1, n, self.dim), F.reshape(-1, n, self.dim), self, scale, C, nodes
-        )
+        u, F = u.reshape(-1, n, self.dim), F.reshape(-1, n, self.dim)
+        return Solution(u, F, self, scale, C, nodes, diagnostics)
 
-    def _solve_matrix_free(self, scale, F) -> Solution:
+    def _solve_matrix_free(self, scale, F, requested: str = "multigrid") -> Solution:
         """Grid fast path: multigrid-preconditioned CG on the shared element matrix."""
+        check_backend("multigrid")
         self.check_constraints_once()
         n_cells = self.mesh.n_cells
         s = (
@@ -207,8 +211,9 @@ class Elasticity(BoundaryConditions):
         free = (~self.fixed).to(F.dtype)
         b = (F * free).T.contiguous()  # (n_dofs, n_cases), zero on fixed dofs
         Ke0 = self._reference_stiffness[0]
-        x = _GridSolve.apply(s, b, self, Ke0, dict(self.solver_options))
-        return self._solution(x.T, F, scale, None, None)
+        x, diagnostics = _GridSolve.apply(s, b, Ke0, self, dict(self.solver_options))
+        diagnostics = replace(diagnostics, requested=requested)
+        return self._solution(x.T, F, scale, None, None, diagnostics)
 
     def grid_multigrid(self, scale=None, cell_matrices=None, **options):
         """The :class:`~torchfem.linalg.multigrid.GridMultigrid` hierarchy of this Grid model
@@ -291,24 +296,33 @@ class _GridSolve(torch.autograd.Function):
 
     Forward builds the multigrid hierarchy for ``s`` and keeps it; backward solves the adjoint
     K λ = ∂L/∂x with it (skipped when ∂L/∂x equals b, i.e. for compliance) and returns
-    ∂L/∂s_e = −λ_eᵀ K0 x_e (summed over load cases) and ∂L/∂b = λ.
+    ∂L/∂s_e = −λ_eᵀ K0 x_e (summed over load cases) and ∂L/∂b = λ. First-order only: the
+    hierarchy is built from the detached scale, so the backward's own graph would miss ∂K/∂s.
     """
 
     @staticmethod
-    def forward(ctx, scale, b, model, Ke0, options):
+    def forward(ctx, scale, b, Ke0, model, options):
         mg = model.grid_multigrid(scale, **options)
         solve_opts = {k: options[k] for k in ("rtol", "max_iter") if k in options}
         x = mg.solve(b, **solve_opts)
-        ctx.mg, ctx.Ke0, ctx.solve_opts = mg, Ke0, solve_opts
+        ctx.mg, ctx.solve_opts = mg, solve_opts
         ctx.free = ~model.fixed
-        ctx.save_for_backward(x, b)
-        return x
+        ctx.save_for_backward(x, b, Ke0)
+        diagnostics = SolverDiagnostics(
+            "multigrid",
+            "multigrid",
+            int(mg.info["iterations"]),
+            float(mg.info["residual"]),
+            matrix_free=True,
+        )
+        return x, diagnostics
 
     @staticmethod
-    def backward(ctx, grad_x):
+    @once_differentiable
+    def backward(ctx, grad_x, _):
         from .linalg.multigrid import gather
 
-        x, b = ctx.saved_tensors
+        x, b, Ke0 = ctx.saved_tensors
         mg = ctx.mg
         g = grad_x * ctx.free[:, None].to(grad_x.dtype)
         lam = x if torch.equal(g, b) else mg.solve(g.contiguous(), **ctx.solve_opts)
@@ -319,7 +333,7 @@ class _GridSolve(torch.autograd.Function):
             xe = gather(x.reshape(node), shape, offsets)  # (m, kd, k)
             le = gather(lam.reshape(node), shape, offsets)
             m, kd, k = xe.shape
-            Kx = xe.transpose(1, 2).reshape(m * k, kd) @ ctx.Ke0
+            Kx = xe.transpose(1, 2).reshape(m * k, kd) @ Ke0
             grad_s = -(Kx.reshape(m, k, kd) * le.transpose(1, 2)).sum((1, 2))
         if ctx.needs_input_grad[1]:
             grad_b = lam
@@ -330,6 +344,21 @@ class _GridSolve(torch.autograd.Function):
 class Solution:
     """Displacements ``u`` (n_cases, n_nodes, dim) under loads ``f`` (same shape), with the
     design parameters they were computed for. Quantities are differentiable in those parameters.
+
+    ``diagnostics`` (:class:`~torchfem.linalg.SolverDiagnostics`) says how the solve went: the
+    backend that ran (what ``"auto"`` chose), and for iterative backends the CG iterations and
+    the final relative residual ‖f − K u‖ / ‖f‖ on the free dofs.
+
+    Example
+    -------
+    >>> import torch
+    >>> from torchfem import Elasticity, Grid
+    >>> model = Elasticity(Grid((4, 2))).fix(box=([0, 0], [0, 2]))
+    >>> sol = model.add_force(box=([4, 0], [4, 0]), force=[0, -1]).solve(torch.ones(8))
+    >>> sol.diagnostics.requested, sol.diagnostics.backend in ("pardiso", "splu")
+    ('auto', True)
+    >>> sol.diagnostics.iterations is None  # a direct solve
+    True
     """
 
     u: torch.Tensor
@@ -338,6 +367,7 @@ class Solution:
     scale: torch.Tensor | None = None
     C: torch.Tensor | None = None
     nodes: torch.Tensor | None = None
+    diagnostics: SolverDiagnostics | None = None
 
     def compliance(self) -> torch.Tensor:
         """fᵀu: a scalar for one load case, (n_cases,) otherwise."""
@@ -366,20 +396,28 @@ class Solution:
         B = el.strain_displacement(dNdx)  # (c, q, nv, kd)
         return torch.einsum("cqvi,lci->lcqv", B, self.cell_displacements())
 
-    def stress(self, at: str = "centroid") -> torch.Tensor:
+    def stress(self, at: str = "centroid", *, solid: bool = False) -> torch.Tensor:
         """Voigt stresses (n_cases, n_cells, n_points, nv) at ``"centroid"``/``"gauss"`` points,
         or (n_cases, n_nodes, nv) averaged over the cells around each node for ``"nodes"``.
-        ``scale`` multiplies the stress of each cell (as it does its stiffness)."""
+
+        By default ``scale`` multiplies the stress of each cell, as it does its stiffness: the
+        stress the (porous, SIMP) cell carries, in equilibrium with the loads. ``solid=True``
+        gives the stress of the solid material at the same strain, σ = C ε without the scale
+        (the stress a failure criterion of the base material reads in a density design, e.g.
+        Duysinx & Bendsøe 1998); it equals the default divided by ``scale``.
+        """
         if at == "nodes":
-            return quantities.average_to_nodes(self.model.mesh, self.stress("centroid")[:, :, 0])
+            cells = self.stress("centroid", solid=solid)[:, :, 0]
+            return quantities.average_to_nodes(self.model.mesh, cells)
         eps = self.strain(at)
         C = self.model.voigt(self.C)
         C = C.expand(self.model.mesh.n_cells, -1, -1) if C.shape[0] == 1 else C
         sig = torch.einsum("cvw,lcqw->lcqv", C, eps)
-        if self.scale is not None:
+        if self.scale is not None and not solid:
             sig = sig * self.scale[None, :, None, None]
         return sig
 
-    def von_mises(self, at: str = "centroid") -> torch.Tensor:
-        """Von Mises stress at the same points as :meth:`stress` (last axis dropped)."""
-        return quantities.von_mises(self.stress(at), plane=self.model.plane)
+    def von_mises(self, at: str = "centroid", *, solid: bool = False) -> torch.Tensor:
+        """Von Mises stress at the same points as :meth:`stress` (last axis dropped);
+        ``solid=True``: of the solid material's stress (see :meth:`stress`)."""
+        return quantities.von_mises(self.stress(at, solid=solid), plane=self.model.plane)

@@ -1,6 +1,13 @@
 """Sparse linear algebra with autograd: solves and generalized eigenproblems."""
 
-from .backends import Solver, available_backends, factorize, pcg, register_backend
+from .backends import (
+    Solver,
+    SolverDiagnostics,
+    available_backends,
+    factorize,
+    pcg,
+    register_backend,
+)
 from .eigen import (
     ClusterCutWarning,
     ClusterGradientError,
@@ -12,7 +19,7 @@ from .eigen import (
 from .multigrid import GridMultigrid  # registers the 'multigrid' backend
 from .pardiso import PardisoCholesky
 from .pattern import SparsePattern
-from .solve import solve
+from .solve import SolveResult, solve, solve_ex
 
 __all__ = [
     "ClusterCutWarning",
@@ -21,7 +28,9 @@ __all__ = [
     "GridMultigrid",
     "PardisoCholesky",
     "SparsePattern",
+    "SolveResult",
     "Solver",
+    "SolverDiagnostics",
     "available_backends",
     "cluster_means",
     "eigenvalue_clusters",
@@ -30,4 +39,5 @@ __all__ = [
     "pcg",
     "register_backend",
     "solve",
+    "solve_ex",
 ]

@@ -7,10 +7,10 @@ it. :func:`once_differentiable` runs such a backward without recording and, when
 asked for a graph of the gradient (``create_graph=True``, as ``torch.autograd.functional.hessian``
 does), makes every gradient it returns raise on the next differentiation.
 
-It is stricter than :func:`torch.autograd.function.once_differentiable`, which guards the
-gradients only when an incoming gradient requires grad: for a compliance ``fᵀu`` the incoming
-gradient is the constant ``f``, and torch's version would let ``hessian(c + r, s)`` silently
-return the Hessian of ``r`` alone.
+It is stricter than :func:`torch.autograd.function.once_differentiable`, whose guard hangs on
+fresh leaves: ``torch.autograd.grad(g, x)`` and ``torch.autograd.functional.hessian`` never reach
+it, so ``hessian(c + r, s)`` of a compliance c plus a regularizer r silently returns the Hessian
+of r alone. It also guards when the incoming gradient is constant (the load ``f`` of ``fᵀu``).
 """
 
 from __future__ import annotations
@@ -23,12 +23,14 @@ __all__ = ["once_differentiable"]
 
 
 class _NoSecondOrder(torch.autograd.Function):
-    """Identity on the gradients of a once-differentiable backward; raises if differentiated."""
+    """Identity on the gradients of a once-differentiable backward, joined in the graph to that
+    backward's saved tensors and incoming gradients (its ``anchors``), so that any later
+    differentiation towards the original inputs runs this node, which raises."""
 
     @staticmethod
-    def forward(ctx, name: str, *grads):
+    def forward(ctx, name: str, n_grads: int, *tensors):
         ctx.name = name
-        return tuple(g.view_as(g) for g in grads)
+        return tuple(g.view_as(g) for g in tensors[:n_grads])
 
     @staticmethod
     def backward(ctx, *_):
@@ -44,6 +46,10 @@ def once_differentiable(backward):
 
     The backward runs under :func:`torch.no_grad`; with ``create_graph=True`` its tensor results
     are routed through a node that raises :class:`RuntimeError` when they are differentiated.
+    That node hangs on the Function's saved tensors (its inputs and outputs, saved with
+    ``ctx.save_for_backward``) and on the incoming gradients, so it lies on every path from the
+    gradient back to the inputs and ``torch.autograd.grad(g, x)`` runs it too (torch's own
+    decorator attaches fresh leaves, which ``autograd.grad`` never reaches).
 
     Example
     -------
@@ -76,13 +82,19 @@ def once_differentiable(backward):
             grads = backward(ctx, *grad_outputs)
         if not torch.is_grad_enabled():  # backward runs with grad mode on iff create_graph=True
             return grads
+        anchors = [
+            t
+            for t in (*ctx.saved_tensors, *grad_outputs)
+            if isinstance(t, torch.Tensor) and t.requires_grad
+        ]
+        if not anchors:  # nothing upstream needs a gradient: no second derivative to refuse
+            return grads
         single = not isinstance(grads, tuple)
         items = list((grads,) if single else grads)
         slots = [i for i, g in enumerate(items) if isinstance(g, torch.Tensor)]
-        if slots:
-            leaves = [items[i].detach().requires_grad_() for i in slots]
-            for i, g in zip(slots, _NoSecondOrder.apply(name, *leaves), strict=True):
-                items[i] = g
+        guarded = _NoSecondOrder.apply(name, len(slots), *(items[i] for i in slots), *anchors)
+        for i, g in zip(slots, guarded, strict=True):
+            items[i] = g
         return items[0] if single else tuple(items)
 
     return wrapper

@@ -9,7 +9,8 @@ for structured grids); backends ignore what they do not use.
 
 from __future__ import annotations
 
-import importlib.util
+import functools
+import importlib
 from collections.abc import Callable
 from dataclasses import dataclass, field
 
@@ -22,37 +23,84 @@ from .pattern import SparsePattern
 _BACKENDS: dict[str, Callable[..., Solver]] = {}
 
 
-def register_backend(name: str, requires: str | None = None):
+def register_backend(name: str, requires: str | Callable[[], object] | None = None):
     """Decorator: register ``factory(pattern, values, **context) -> Solver`` under ``name``.
 
-    ``requires`` names the importable package the backend needs; without it the backend is
-    left out of :func:`available_backends` and asking for it gives an install hint.
+    ``requires`` is what the backend needs at run time: a module name to import, or a callable
+    that loads it (and raises if it cannot). The backend is available only if that succeeds
+    (checked once per process); asking for an unavailable backend by name raises a
+    :class:`~torchfem.TorchFEMError` that names the missing piece.
     """
 
     def wrap(factory):
         _BACKENDS[name] = factory
         if requires is not None:
-            _DEPENDENCY[name] = requires
+            _REQUIRES[name] = requires
+        _load_error.cache_clear()
         return factory
 
     return wrap
 
 
 def available_backends() -> list[str]:
-    """Backends whose dependencies are installed."""
-    out = []
-    for name in _BACKENDS:
-        dep = _DEPENDENCY.get(name)
-        if dep is None or importlib.util.find_spec(dep) is not None:
-            out.append(name)
-    return out
+    """Backends that load on this machine (their libraries import and link)."""
+    return [name for name in _BACKENDS if _load_error(name) is None]
 
 
-_DEPENDENCY = {"pardiso": "pypardiso", "amg": "pyamg", "cholmod": "sksparse"}
-# install hints where the pip name differs from the import name
+def _mkl_pardiso():
+    from .pardiso import _mkl
+
+    return _mkl()
+
+
+_REQUIRES: dict[str, str | Callable[[], object]] = {}  # filled by register_backend
 _INSTALL_HINT = {
-    "sksparse": "apt-get install libsuitesparse-dev; pip install scikit-sparse==0.4.16",
+    "pardiso": "pip install pypardiso (it brings MKL's libmkl_rt), or set PYPARDISO_MKL_RT to "
+    "the path of libmkl_rt",
+    "amg": "pip install pyamg",
+    "cholmod": "apt-get install libsuitesparse-dev; pip install scikit-sparse==0.4.16",
 }
+
+
+@functools.cache
+def _load_error(name: str) -> str | None:
+    """Why backend ``name`` cannot run here (None when it loads), found by loading what it
+    needs once per process."""
+    need = _REQUIRES.get(name)
+    if need is None:
+        return None
+    try:
+        importlib.import_module(need) if isinstance(need, str) else need()
+    except Exception as exc:  # ImportError, OSError from ctypes, a missing symbol …
+        what = f"the module {need!r}" if isinstance(need, str) else "its library"
+        hint = _INSTALL_HINT.get(name, "")
+        reason = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
+        return f"{what} does not load ({reason}){': ' + hint if hint else ''}"
+    return None
+
+
+@dataclass(frozen=True)
+class SolverDiagnostics:
+    """How a linear solve went.
+
+    Attributes
+    ----------
+    backend : the backend that ran (``"pardiso"``, ``"splu"``, ``"multigrid"`` …).
+    requested : what the caller asked for (``"auto"`` or a backend name).
+    iterations : CG iterations of an iterative backend (all load cases iterate together);
+        None for direct solves.
+    residual : the final true relative residual ‖b − K x‖ / ‖b‖, the largest over the load
+        cases, measured by iterative backends; None for direct solves (backward stable, not
+        measured).
+    matrix_free : the grid multigrid path that assembles no matrix
+        (:meth:`torchfem.Elasticity.solve` on a Grid with one material).
+    """
+
+    backend: str
+    requested: str
+    iterations: int | None = None
+    residual: float | None = None
+    matrix_free: bool = False
 
 
 @dataclass
@@ -67,6 +115,17 @@ class Solver:
     name: str
     info: dict = field(default_factory=dict)
     iterative: bool = False
+    requested: str = ""
+
+    def diagnostics(self) -> SolverDiagnostics:
+        """The :class:`SolverDiagnostics` of the last :meth:`solve`."""
+        its, res = self.info.get("iterations"), self.info.get("residual")
+        return SolverDiagnostics(
+            self.name,
+            self.requested or self.name,
+            None if its is None else int(its),
+            None if res is None else float(res),
+        )
 
     def solve(self, b: torch.Tensor, x0: torch.Tensor | None = None) -> torch.Tensor:
         """x = A⁻¹ b for (n,) or (n, k) ``b``; ``x0`` (same shape) starts an iterative solver."""
@@ -104,9 +163,9 @@ def default_backend(n: int, *, dim: int, device, structured: bool = False) -> st
         return "multigrid" if structured else "pcg"
     if structured and dim == 3 and n >= MULTIGRID_MIN_DOFS_3D:
         return "multigrid"
-    if dim == 3 and n >= AMG_MIN_DOFS_3D and "amg" in available_backends():
+    if dim == 3 and n >= AMG_MIN_DOFS_3D and _load_error("amg") is None:
         return "amg"
-    return "pardiso" if "pardiso" in available_backends() else "splu"
+    return "pardiso" if _load_error("pardiso") is None else "splu"
 
 
 def choose_backend(pattern: SparsePattern, values: torch.Tensor, **context) -> str:
@@ -125,14 +184,22 @@ def factorize(pattern: SparsePattern, values: torch.Tensor, backend: str = "auto
     if not torch.isfinite(values).all():
         raise TorchFEMError("stiffness matrix has NaN or inf entries: check the design parameters")
     name = choose_backend(pattern, values, **context) if backend == "auto" else backend
+    check_backend(name)
+    solver = _BACKENDS[name](pattern, values.detach(), **context)
+    solver.requested = backend
+    return solver
+
+
+def check_backend(name: str) -> None:
+    """Raise :class:`~torchfem.TorchFEMError` unless ``name`` is a registered backend that loads
+    here; the message names what is missing and how to install it."""
     if name not in _BACKENDS:
-        raise TorchFEMError(f"unknown solver backend {name!r}; available: {available_backends()}")
-    if name not in available_backends():
         raise TorchFEMError(
-            f"solver backend {name!r} needs the package {_DEPENDENCY[name]!r}: "
-            + _INSTALL_HINT.get(_DEPENDENCY[name], f"pip install {_DEPENDENCY[name]}")
+            f"unknown solver backend {name!r}; choose 'auto' or one of {available_backends()}"
         )
-    return _BACKENDS[name](pattern, values.detach(), **context)
+    error = _load_error(name)
+    if error is not None:
+        raise TorchFEMError(f"solver backend {name!r} is not available: {error}")
 
 
 def _to_numpy(b: torch.Tensor) -> np.ndarray:
@@ -144,7 +211,7 @@ def _from_numpy(x: np.ndarray, like: torch.Tensor) -> torch.Tensor:
 
 
 # ---------------------------------------------------------------------------- direct backends
-@register_backend("pardiso")
+@register_backend("pardiso", requires=_mkl_pardiso)
 def _pardiso(pattern, values, **context):
     """Intel MKL PARDISO, symmetric positive definite mode on the upper triangle. The symbolic
     analysis (fill-reducing ordering) is kept per pattern and reused by the next factorization
@@ -171,7 +238,7 @@ def _splu(pattern, values, **context):
     return Solver(lambda b: _from_numpy(lu.solve(_to_numpy(b)), b), "splu")
 
 
-@register_backend("cholmod")
+@register_backend("cholmod", requires="sksparse.cholmod")
 def _cholmod(pattern, values, **context):
     """CHOLMOD supernodal Cholesky through scikit-sparse (needs libsuitesparse)."""
     from sksparse.cholmod import CholmodNotPositiveDefiniteError, cholesky
@@ -289,7 +356,7 @@ def _pcg(pattern, values, *, rtol=1e-10, max_iter=None, **context):
     return Solver(apply, "pcg", info, iterative=True)
 
 
-@register_backend("amg")
+@register_backend("amg", requires="pyamg")
 def _amg(pattern, values, *, rtol=1e-10, max_iter=None, near_nullspace=None, **context):
     """CG preconditioned by pyamg smoothed aggregation (rigid-body modes as near-nullspace)."""
     import pyamg

@@ -2,10 +2,21 @@
 
 from __future__ import annotations
 
+from typing import NamedTuple
+
 import torch
 
-from .backends import Solver, factorize
+from .autograd import once_differentiable
+from .backends import Solver, SolverDiagnostics, factorize
 from .pattern import SparsePattern
+
+
+class SolveResult(NamedTuple):
+    """Result of :func:`solve_ex`: ``x`` (as from :func:`solve`) and the forward solve's
+    :class:`~torchfem.linalg.SolverDiagnostics`."""
+
+    x: torch.Tensor
+    diagnostics: SolverDiagnostics
 
 
 class _SparseSolve(torch.autograd.Function):
@@ -15,7 +26,7 @@ class _SparseSolve(torch.autograd.Function):
     ∂L/∂K_ij = −λ_i x_j on the pattern's nonzeros, ∂L/∂b = λ.
 
     When the adjoint right-hand side equals the forward one (compliance, L = bᵀx), λ = x and no
-    second solve is needed.
+    second solve is needed. First-order only: the adjoint runs outside autograd.
     """
 
     @staticmethod
@@ -24,10 +35,11 @@ class _SparseSolve(torch.autograd.Function):
         x = solver.solve(b, x0=x0)
         ctx.solver, ctx.pattern = solver, pattern
         ctx.save_for_backward(x, b)
-        return x
+        return x, solver.diagnostics()
 
     @staticmethod
-    def backward(ctx, grad_x):
+    @once_differentiable
+    def backward(ctx, grad_x, _):
         x, b = ctx.saved_tensors
         pattern: SparsePattern = ctx.pattern
         solver: Solver = ctx.solver
@@ -69,10 +81,43 @@ def solve(
     -------
     x : same shape as ``b``. Gradients flow to ``values`` and ``b``.
     """
+    return solve_ex(pattern, values, b, backend, x0=x0, **context).x
+
+
+def solve_ex(
+    pattern: SparsePattern,
+    values: torch.Tensor,
+    b: torch.Tensor,
+    backend: str = "auto",
+    *,
+    x0: torch.Tensor | None = None,
+    **context,
+) -> SolveResult:
+    """:func:`solve` that also returns how the solve went (as ``torch.linalg.solve_ex`` does).
+
+    Returns
+    -------
+    SolveResult
+        ``x`` (differentiable, as from :func:`solve`) and ``diagnostics``: the backend that ran
+        (``"auto"`` resolved), CG iterations and the final relative residual (None for direct
+        backends).
+
+    Example
+    -------
+    >>> import torch
+    >>> from torchfem.linalg import SparsePattern, solve_ex
+    >>> crow, col = torch.tensor([0, 2, 4]), torch.tensor([0, 1, 0, 1])
+    >>> pattern = SparsePattern(crow, col, torch.tensor([0, 0, 1, 1]), 2)
+    >>> K = torch.tensor([2.0, -1.0, -1.0, 2.0], dtype=torch.float64)
+    >>> result = solve_ex(pattern, K, torch.tensor([1.0, 0.0], dtype=torch.float64), "pcg")
+    >>> result.x.tolist(), result.diagnostics.iterations, result.diagnostics.residual < 1e-10
+    ([0.6666666666666666, 0.3333333333333333], 2, True)
+    """
     if b.shape[0] != pattern.n:
         raise ValueError(f"right-hand side has {b.shape[0]} rows, matrix has {pattern.n}")
     if x0 is not None:
         x0 = x0.detach().to(values.dtype)
         if x0.shape != b.shape:
             raise ValueError(f"x0 has shape {tuple(x0.shape)}, b has {tuple(b.shape)}")
-    return _SparseSolve.apply(values, b.to(values.dtype), pattern, backend, context, x0)
+    x, diagnostics = _SparseSolve.apply(values, b.to(values.dtype), pattern, backend, context, x0)
+    return SolveResult(x, diagnostics)

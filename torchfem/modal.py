@@ -36,6 +36,17 @@ from .linalg.shift_invert import ARPACK_MAXITER
 from .materials import Isotropic
 from .mesh import Grid
 
+#: Cells whose stiffness-to-mass ratio (scale / mass_scale) is below this fraction of the
+#: largest count as soft for :class:`LocalModeWarning`: a law linear at low density keeps the
+#: void's ratio at μ^(p−1) (0.0625 for Pedersen's law with μ = 0.25, p = 3), SIMP's x^(p−1)
+#: falls to 1e-6 at x = 1e-3.
+SOFT_RATIO = 0.1
+
+
+class LocalModeWarning(UserWarning):
+    """A returned mode vibrates mostly in soft (near-void) cells: a spurious local mode of a
+    density design rather than a mode of the structure (see :meth:`Modal.modes`)."""
+
 
 @dataclass(frozen=True)
 class Modes:
@@ -236,7 +247,8 @@ class Modal:
                 f"dofs; k must be below {asm.n_free - skip}"
             )
         Kv = asm.values(self.model.element_stiffness(scale, C=C, nodes=nodes))
-        Mv = asm.values(self.element_mass(mass_scale, nodes=nodes, density=density))
+        Me = self.element_mass(mass_scale, nodes=nodes, density=density)
+        Mv = asm.values(Me)
         opts = _options(
             asm.pattern,
             Kv,
@@ -256,7 +268,40 @@ class Modal:
         pairs = _eigsh(asm.pattern, Kv, Mv, total, opts, context)
         what = f"mode {k - 1} belongs to a repeated cluster that continues beyond the {k}"
         pairs = apply_cut_policy(pairs, cut_cluster, what, "ask for more modes")
-        return self._modes(pairs, asm, skip, n_rigid)
+        modes = self._modes(pairs, asm, skip, n_rigid)
+        if scale is not None or mass_scale is not None:
+            self._warn_local_modes(modes, Me, scale, mass_scale)
+        return modes
+
+    def _warn_local_modes(self, modes: Modes, Me, scale, mass_scale) -> None:
+        """:class:`LocalModeWarning` for modes whose kinetic energy sits mostly in soft cells
+        (stiffness-to-mass ratio scale / mass_scale below :data:`SOFT_RATIO` of the largest):
+        local vibrations of near-void material, not modes of the structure."""
+        if len(modes.eigenvalues) == 0:
+            return
+        n = self.mesh.n_cells
+        s = torch.ones(n, dtype=self.mesh.dtype) if scale is None else scale.detach().reshape(-1)
+        m = torch.ones(n, dtype=s.dtype) if mass_scale is None else mass_scale.detach()
+        m = torch.as_tensor(m, dtype=s.dtype, device=s.device).expand(n)
+        ratio = torch.where(m > 0, s.to(m) / m.clamp_min(1e-300), torch.inf)
+        soft = ratio < SOFT_RATIO * ratio[torch.isfinite(ratio)].max()
+        if not soft.any():
+            return
+        phi = modes.shapes.detach().reshape(len(modes.eigenvalues), -1)[:, self.mesh.cell_dofs]
+        kinetic = torch.einsum("kci,cij,kcj->kc", phi, Me.detach(), phi)  # (modes, cells)
+        share = kinetic[:, soft].sum(1) / kinetic.sum(1)
+        local = torch.nonzero(share > 0.5).reshape(-1).tolist()
+        if local:
+            warnings.warn(
+                f"mode(s) {local} carry more than half their kinetic energy (at least "
+                f"{float(share[local].min()):.0%}) in cells whose stiffness-to-mass ratio "
+                f"scale/mass_scale is below {SOFT_RATIO:g} of the largest: local vibrations of "
+                "near-void material, not modes of the structure; interpolate the stiffness "
+                "with a law linear at low density, torchfem.interpolation.pedersen(x) "
+                "(mu >= 0.25), with mass_scale=x.clamp_min(1e-3) (docs/modal.md)",
+                LocalModeWarning,
+                stacklevel=3,
+            )
 
     def _mass_block(self, asm: Assembler) -> int:
         """``dim`` when the free dofs are whole nodes (every node fixed in all or none of its

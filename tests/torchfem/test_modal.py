@@ -8,10 +8,19 @@ import pytest
 import torch
 from torch.autograd import gradcheck
 
-from torchfem import Elasticity, Grid, Isotropic, Modal, TorchFEMError
+from torchfem import ConvergenceError, Elasticity, Grid, Isotropic, Modal, TorchFEMError
 from torchfem.assembly import Assembler
-from torchfem.linalg import available_backends, cluster_means, eigenvalue_clusters, eigsh
+from torchfem.interpolation import pedersen, simp
+from torchfem.linalg import (
+    ClusterCutWarning,
+    ClusterGradientError,
+    available_backends,
+    cluster_means,
+    eigenvalue_clusters,
+    eigsh,
+)
 from torchfem.modal import (
+    LocalModeWarning,
     beam_bending_frequency,
     beam_beta_l,
     classify_beam_mode,
@@ -312,3 +321,168 @@ def test_no_warning_when_clusters_are_whole(small_beam):
         assert len(modal.modes(3).eigenvalues) == 3
     with pytest.warns(UserWarning, match="cluster"):
         assert len(modal.modes(4).eigenvalues) == 4
+
+
+# ---------------------------------------------------------------------------- repeated clusters
+def test_one_member_of_a_repeated_pair_has_no_gradient_eigenvalue_or_vector(small_beam):
+    """The square cantilever's first bending pair is exactly repeated: λ₁ alone, a weighted
+    combination and a mode shape of the pair all raise, the same way; the sum does not."""
+    grid, modal = small_beam
+    s = torch.ones(grid.n_cells, requires_grad=True)
+    modes = modal.modes(3, s)
+    assert modes.clusters == ((0, 1),)
+    with pytest.raises(ClusterGradientError, match=r"repeated eigenvalues \(0, 1\) unequally"):
+        modes.eigenvalues[0].backward(retain_graph=True)
+    with pytest.raises(ClusterGradientError, match="unequally"):
+        (modes.frequencies[0] + 2 * modes.frequencies[1]).backward(retain_graph=True)
+    with pytest.raises(ClusterGradientError, match="eigenvector 1 belongs to the repeated"):
+        modes.shapes[1].sum().backward(retain_graph=True)
+    assert s.grad is None
+    (modes.eigenvalues[0] ** 2 + modes.eigenvalues[1] ** 2).backward()  # symmetric: fine
+    assert torch.isfinite(s.grad).all() and s.grad.abs().max() > 0
+
+
+def test_a_cluster_cut_by_k_has_no_gradient(small_beam):
+    grid, modal = small_beam
+    s = torch.ones(grid.n_cells, requires_grad=True)
+    with pytest.warns(ClusterCutWarning, match="mode 0 belongs to a repeated cluster"):
+        modes = modal.modes(1, s)
+    assert modes.cut == (0,) and modes.clusters == ()
+    with pytest.raises(ClusterGradientError, match="continues beyond the eigenpairs computed"):
+        modes.eigenvalues[0].backward()
+
+
+def test_cut_cluster_policies(small_beam):
+    grid, modal = small_beam
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        dropped = modal.modes(4, cut_cluster="drop")  # bending pair, torsion, half a pair
+    whole = modal.modes(5)
+    assert dropped.cut == (3,) and len(dropped.eigenvalues) == 3
+    assert torch.allclose(dropped.eigenvalues, whole.eigenvalues[:3], rtol=1e-10)
+    assert dropped.clusters == ((0, 1),) and dropped.shapes.shape[0] == 3
+    with pytest.raises(TorchFEMError, match="mode 3 belongs to a repeated cluster"):
+        modal.modes(4, cut_cluster="raise")
+    with pytest.raises(TorchFEMError, match="cut_cluster must be one of 'warn', 'drop', 'raise'"):
+        modal.modes(4, cut_cluster="ignore")
+    pattern, K, M = matrices(beam(4.0, (4, 2, 2), E=1.0)[1])
+    pairs = eigsh(pattern, K, M, 4, cut_cluster="drop")
+    assert pairs.cut == (3,) and len(pairs.eigenvalues) == 3 and pairs.eigenvectors.shape[1] == 3
+
+
+def test_eigenpairs_report_the_solve(small_beam):
+    """The public result: clusters, the solver's backend and shift, its shift-invert solves and
+    residual (independently recomputed); it unpacks as (eigenvalues, eigenvectors)."""
+    _, model = beam(4.0, (4, 2, 2), E=1.0)
+    pattern, K, M = matrices(model)
+    pairs = eigsh(pattern, K, M, 5)
+    lam, V = pairs
+    assert lam is pairs.eigenvalues and V is pairs.eigenvectors
+    assert pairs.clusters == ((0, 1), (3, 4)) and pairs.cut == ()
+    assert pairs.backend == "splu" and pairs.sigma < 0 and 10 <= pairs.iterations <= 200
+    assert pairs.residual < 1e-12
+    loose = eigsh(pattern, K, M, 5, tol=1e-6)  # fewer solves, a residual above round-off
+    lam, V = loose
+    assert loose.iterations < pairs.iterations
+    Kd, Md = (torch.from_numpy(pattern.scipy(v).toarray()) for v in (K, M))
+    res = torch.linalg.vector_norm(Kd @ V - Md @ V * lam, dim=0)
+    ref = torch.linalg.vector_norm(Kd @ V, dim=0) + (lam.abs() + abs(loose.sigma)) * (
+        torch.linalg.vector_norm(Md @ V, dim=0)
+    )
+    assert 1e-11 < loose.residual < 1e-6
+    assert loose.residual == pytest.approx(float((res / ref).max()), rel=1e-3)
+    modes = Modal(model).modes(5)
+    assert modes.eigenpairs.backend == "splu" and modes.eigenpairs.iterations > 0
+
+
+@pytest.mark.parametrize("support", ["clamped", "roller", "free"])
+def test_modal_matches_dense_eigh_with_and_without_the_block_mass(support):
+    """Modal uses M = M₁ ⊗ I₃ (``mass_block``) when every node is fixed in all axes or none
+    (clamped, free) and the full M otherwise (roller): both equal scipy.linalg.eigh on the
+    same dense matrices."""
+    import scipy.linalg as sla
+
+    grid, model = beam(3.0, (3, 2, 2), clamped=support == "clamped")
+    if support == "roller":
+        model.fix(where=lambda x: x[:, 0] < 1e-9, dofs="x")
+        model.fix(where=lambda x: (x[:, 0] < 1e-9) & (x[:, 1] < 1e-9), dofs="yz")
+    modal = Modal(model)
+    assert modal._mass_block(modal.assembler) == (1 if support == "roller" else 3)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", ClusterCutWarning)  # where the 6th mode's pair is cut
+        modes = modal.modes(6)
+    pattern, K, M = matrices(model)
+    ref = sla.eigh(pattern.scipy(K).toarray(), pattern.scipy(M).toarray(), eigvals_only=True)
+    ref = ref[modes.n_rigid : modes.n_rigid + 6]
+    assert np.allclose(modes.eigenvalues.numpy(), ref, rtol=1e-10)
+
+
+# ---------------------------------------------------------------------------- density designs
+def strip_design(interpolation):
+    """A plane-stress cantilever domain 40 × 10, clamped at x = 0, whose density is 1 in a
+    horizontal strip 4 cells high and 1e-3 (void) elsewhere: a thresholded design with void
+    on both sides of the structure."""
+    grid = Grid((40, 10))
+    model = Elasticity(grid, Isotropic(1.0, 0.3, density=1.0))
+    model.fix(where=lambda p: p[:, 0] < 1e-9)
+    y = grid.centroids()[:, 1]
+    x = torch.where((y > 3) & (y < 7), 1.0, 1e-3)
+    return Modal(model), interpolation(x), x
+
+
+def strip_alone_frequencies(n=4):
+    """Reference: the strip alone (40 × 4, clamped), by scipy.linalg.eigh on its dense K, M."""
+    import scipy.linalg as sla
+
+    grid = Grid((40, 4))
+    model = Elasticity(grid, Isotropic(1.0, 0.3, density=1.0))
+    model.fix(where=lambda p: p[:, 0] < 1e-9)
+    pattern, K, M = matrices(model)
+    lam = sla.eigh(pattern.scipy(K).toarray(), pattern.scipy(M).toarray(), eigvals_only=True)
+    return np.sqrt(lam[:n]) / (2 * np.pi)
+
+
+def test_pedersen_law_on_a_thresholded_design_gives_the_structure_frequencies():
+    """scale = pedersen(x), mass_scale = x with void x = 1e-3: the first four frequencies are
+    the strip's own (its FE model alone, dense eigh) to 0.1 %, with no local-mode warning; the
+    first is Euler–Bernoulli's to 1 %."""
+    modal, scale, x = strip_design(pedersen)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        modes = modal.modes(4, scale, x)
+    ref = strip_alone_frequencies()
+    assert np.allclose(modes.frequencies.numpy(), ref, rtol=1e-3, atol=0)
+    eb = beam_bending_frequency(1, 40.0, 1.0, 4.0**3 / 12, 1.0, 4.0)
+    assert float(modes.frequencies[0]) == pytest.approx(eb, rel=0.01)
+    pattern, K, M = matrices(modal.model)  # the same solver on these matrices: dense eigh
+    asm = modal.assembler
+    Kd = pattern.scipy(asm.values(modal.model.element_stiffness(scale))).toarray()
+    Md = pattern.scipy(asm.values(modal.element_mass(x))).toarray()
+    import scipy.linalg as sla
+
+    dense = sla.eigh(Kd, Md, eigvals_only=True, subset_by_index=[0, 3])
+    assert np.allclose(modes.eigenvalues.numpy(), dense, rtol=1e-10)
+
+
+@pytest.mark.parametrize("law", ["simp", "power"])
+def test_simp_on_a_thresholded_design_warns_of_local_void_modes(law):
+    """scale = simp(x) or x**3 with mass_scale = x: the void's stiffness-to-mass ratio falls
+    like x², its local modes come first (f₁ 5–8× below the structure's) and are flagged."""
+    f = simp if law == "simp" else (lambda x: x**3)
+    modal, scale, x = strip_design(f)
+    with pytest.warns(LocalModeWarning, match=r"mode\(s\) \[0, 1, 2, 3\].*pedersen"):
+        modes = modal.modes(4, scale, x)
+    assert float(modes.frequencies[0]) < 0.2 * strip_alone_frequencies(1)[0]
+
+
+def test_advice_for_void_without_mass_and_unseparable_spectra():
+    modal, _, x = strip_design(pedersen)
+    with pytest.raises(TorchFEMError, match=r"dofs without mass .*mass_scale=x.clamp_min"):
+        modal.modes(2, pedersen(x), torch.where(x < 1, 0.0, 1.0))
+    tiny = torch.where(x < 1, 1e-6, 1.0)  # void at 1e-6: x**3 / x = 1e-12 there
+    with pytest.raises(ConvergenceError, match=r"ARPACK found only .*pedersen.*tol.*maxiter"):
+        modal.modes(4, tiny**3, tiny, maxiter=5)
+    with pytest.raises(TorchFEMError, match="tol must be in"):
+        modal.modes(2, tol=-1.0)
+    with pytest.raises(TorchFEMError, match="maxiter must be a positive integer"):
+        modal.modes(2, maxiter=0)

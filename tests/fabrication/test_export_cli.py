@@ -2,13 +2,18 @@
 
 import json
 
+import matplotlib.image
 import numpy as np
 import pytest
 import trimesh
 from fab_fields import annulus, sphere
+from fab_readback import dxf_rings, signed_area, svg_rings
 from fab_resultdirs import write_result
 
 from cli.main import main
+from fabrication import keep_components
+from fabrication._components import threshold
+from fabrication._contours import upsample
 
 
 def _run(capsys, *argv):
@@ -45,9 +50,22 @@ def test_export_2d_json(result2d, tmp_path, capsys):
     assert rep["components_removed"] == {"count": 1, "area_mm2": 16.0, "cells": 4}
     by_fmt = {f["format"]: f for f in rep["files"]}
     assert set(by_fmt) == set(files)
-    assert by_fmt["svg"]["contours"] == 2 and by_fmt["svg"]["area_mm2"] > 0
+    assert by_fmt["svg"]["contours"] == 2
+    # the kept annulus at 1 mm pixels (2 mm cells upsampled x2), as the SVG and DXF read back
+    d = annulus()
+    up = upsample(keep_components(threshold(d), np.zeros(d.shape, bool))[0], 2)
+    field_area = np.count_nonzero(up > 0.5) * 1.0
+    assert by_fmt["svg"]["area_mm2"] == pytest.approx(field_area, rel=0.01)
+    svg, _ = svg_rings(files["svg"])
+    dxf, _, _ = dxf_rings(files["dxf"])
+    for rings in (svg, dxf):
+        assert len(rings) == 2
+        assert sum(signed_area(r) for r in rings) == pytest.approx(
+            by_fmt["svg"]["area_mm2"], rel=1e-5
+        )
     assert by_fmt["stl"]["watertight"] is True
     mesh = trimesh.load(files["stl"])
+    assert mesh.is_watertight
     assert mesh.volume == pytest.approx(by_fmt["svg"]["area_mm2"] * 3.0, rel=1e-6)
 
 
@@ -60,10 +78,18 @@ def test_export_3d_and_render(tmp_path, capsys):
     rep = json.loads(out.out)
     assert code == 0 and rep["files"][0]["watertight"] is True
     assert rep["files"][1]["format"] == "3mf" and rep["files"][1]["unit"] == "millimeter"
-    assert rep["files"][0]["volume"] == pytest.approx(sphere(16, 6.0).sum() * 0.125, rel=0.02)
+    # the surface encloses the voxels' volume (the normal offset restores what the cut edges
+    # lose), and both files read back with it
+    voxels = sphere(16, 6.0).sum() * 0.125
+    assert rep["files"][0]["volume"] == pytest.approx(voxels, rel=1e-4)
+    assert trimesh.load(stl).volume == pytest.approx(voxels, rel=1e-4)
+    assert trimesh.load(tmp_path / "s.3mf", force="mesh").volume == pytest.approx(voxels, rel=1e-4)
     pytest.importorskip("pyvista")
     code, out = _run(capsys, "render", str(stl), "--png", str(png), "--json")
-    assert code == 0 and png.stat().st_size > 1000
+    assert code == 0 and json.loads(out.out)["triangles"] == len(trimesh.load(stl).faces)
+    pic = matplotlib.image.imread(png)[..., :3]
+    assert pic.shape[:2] == (600, 800)
+    assert 0.01 < (pic.min(axis=-1) < 0.95).mean() < 0.5  # the part drawn on white
 
 
 def test_render_2d_result(result2d, tmp_path, capsys):

@@ -2,6 +2,7 @@
 
 import numpy as np
 import pytest
+import shapely
 from fab_fields import FIELDS, annulus, l_shape
 from fab_readback import dxf_rings, signed_area, svg_rings
 from shapely.geometry import Polygon
@@ -112,11 +113,14 @@ def test_width_scaling_and_min_feature():
     assert cut.area_mm2 > thin.area_mm2 + 30
 
 
-def test_simplify_keeps_area_and_drops_vertices():
+def test_simplify_stays_within_its_tolerance():
+    """Douglas-Peucker within 0.2 mm: the outline moves by at most 0.2 mm (Hausdorff distance)
+    and keeps a fifth of its vertices (57 of 289) on a disk of radius 18 mm."""
     d = FIELDS["disk"]()
     fine = cut_paths(d, simplify_mm=0.0)
     coarse = cut_paths(d, simplify_mm=0.2)
-    assert len(coarse.rings[0]) < len(fine.rings[0])
+    assert shapely.hausdorff_distance(fine.polygons, coarse.polygons) <= 0.2
+    assert len(coarse.rings[0]) < 0.25 * len(fine.rings[0])
     assert coarse.area_mm2 == pytest.approx(fine.area_mm2, rel=0.01)
 
 

@@ -45,19 +45,27 @@ def test_face_tables_count_mismatched_voxels():
     assert m[0][0, 1] == 6 and m[0][1, 0] == 6 and m[0][1, 1] == 0
 
 
+# mismatched voxels the greedy pass reaches (seeded random start, then the nearest-tile start):
+# upper bounds at what it reaches today, so a worse pass fails
+REACHED = {2: (1044, 274, 36, 30), 3: (11976, 4316, 6852, 6028)}
+
+
 @pytest.mark.parametrize("dim, shape", [(2, (12, 10)), (3, (5, 4, 4))])
 def test_mismatch_drops_on_a_smooth_field(dim, shape):
     lib = builtin_library(dim, 12)
     field = _smooth_field(shape)
     cm = map_cells(field, lib, tolerance=0.03, seed=1)
-    assert cm.mismatch_final < cm.mismatch_initial
+    start, reached, nearest_start, nearest_reached = REACHED[dim]
+    assert cm.mismatch_initial == start  # the seeded random start
+    assert cm.mismatch_final <= reached
     assert cm.mismatch_final == interface_mismatch(cm.tile_index, _face_tables(lib.tiles))
     # every chosen tile stays a candidate: within tolerance of the nearest property
     nearest = np.abs(field[..., None] - lib.properties[:, 0]).min(-1)
     chosen = lib.properties[cm.tile_index, 0]
     assert np.all(np.abs(chosen - field) <= nearest + 0.03 + 1e-6)
     greedy_from_nearest = map_cells(field, lib, tolerance=0.03, init="nearest")
-    assert greedy_from_nearest.mismatch_final <= greedy_from_nearest.mismatch_initial
+    assert greedy_from_nearest.mismatch_initial == nearest_start
+    assert greedy_from_nearest.mismatch_final <= nearest_reached
 
 
 def test_assembled_voxel_count_and_layout():

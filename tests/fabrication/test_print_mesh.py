@@ -72,11 +72,34 @@ def test_union_of_overlapping_boxes_with_manifold():
     assert rep["volume"] == pytest.approx(12.0, rel=1e-6)
 
 
-def test_decimation_keeps_a_closed_mesh():
-    mesh = marching_surface(sphere(24, 9.0), 0.5, (1, 1, 1))
+def _surface_distances(a, b):
+    """Distance of every vertex of ``a`` to the surface of ``b`` (VTK's exact point-triangle
+    distance)."""
+    pv = pytest.importorskip("pyvista")
+
+    def poly(m):
+        return pv.PolyData(np.asarray(m.vertices), np.c_[np.full(len(m.faces), 3), m.faces])
+
+    return np.abs(poly(a).compute_implicit_distance(poly(b))["implicit_distance"])
+
+
+def test_decimation_stays_within_its_tolerance():
+    """A smoothed sphere (no coplanar facets to merge for free) decimated within 0.1 mm: every
+    vertex of either surface lies within 0.1 mm of the other, and less than half the triangles
+    remain (1422 of 3068)."""
+    mesh, _ = taubin_smooth(marching_surface(sphere(24, 9.0), 0.5, (1, 1, 1)), 20)
     dec = decimate(mesh, 0.1)
-    assert len(dec.faces) < len(mesh.faces)
-    assert dec.is_watertight and dec.volume == pytest.approx(mesh.volume, rel=0.01)
+    assert dec.is_watertight and dec.is_winding_consistent
+    assert len(dec.faces) < 0.5 * len(mesh.faces)
+    assert _surface_distances(dec, mesh).max() <= 0.1
+    assert _surface_distances(mesh, dec).max() <= 0.1
+    assert dec.volume == pytest.approx(mesh.volume, rel=1e-3)
+    # a marching-cubes surface of a binary field is made of planes: merging them moves nothing
+    raw = marching_surface(sphere(24, 9.0), 0.5, (1, 1, 1))
+    flat = decimate(raw, 0.1)
+    assert len(flat.faces) < 0.35 * len(raw.faces)
+    assert _surface_distances(flat, raw).max() < 1e-9
+    assert flat.volume == pytest.approx(raw.volume, rel=1e-12)
 
 
 def test_bad_fields():
@@ -101,7 +124,10 @@ def test_topology_optimized_cantilever_stl(tmp_path):
     mesh = trimesh.load(tmp_path / "c.stl")
     assert mesh.is_watertight and mesh.is_winding_consistent and mesh.body_count == 1
     assert mesh.volume == pytest.approx(pm.voxel_volume_mm3, rel=0.02)
-    # the volume-matching offset is a small fraction of a cell: the surface stays the voxels'
-    assert 0 < pm.volume_offset_mm < 0.1 * 1.5
+    assert pm.mesh.volume == pytest.approx(pm.voxel_volume_mm3, rel=1e-4)
+    # the volume-matching offset is a small fraction of a cell (docs: 0.034 cells): the surface
+    # stays the voxels'
+    assert pm.volume_offset_mm / 1.5 == pytest.approx(0.034, abs=0.002)
     raw = print_mesh(z["density"], z["anchors"], cell_size_mm=1.5, preserve_volume=False)
-    assert raw.mesh.volume < 0.97 * pm.voxel_volume_mm3  # what the offset is for: thin bars
+    # what the offset is for: marching cubes cuts the thin bars' edges, 5.6 % of the material
+    assert raw.mesh.volume / pm.voxel_volume_mm3 == pytest.approx(0.944, abs=0.005)

@@ -2,9 +2,11 @@
 OpenSCAD (imports the DXF). Each test skips with the reason when its program is absent;
 ``.ci/run`` installs all three from Debian so CI runs them."""
 
+import re
 import shutil
 import subprocess
 
+import numpy as np
 import pytest
 from fab_fields import annulus
 
@@ -43,18 +45,34 @@ def test_inkscape_reports_the_size_in_mm(cut, tmp_path):
     assert h_px * 25.4 / 96 == pytest.approx(maxy - miny + stroke, abs=1e-3)
 
 
+def _extrusions(gcode):
+    """(z, x, y) of every extruding move (``G1 X.. Y.. E..``) of a G-code text."""
+    z, out = 0.0, []
+    for line in gcode.splitlines():
+        if line.startswith(";Z:"):
+            z = float(line[3:])
+        elif line.startswith("G1 ") and " E" in line and " X" in line and " Y" in line:
+            words = dict((w[0], float(w[1:])) for w in line.split()[1:] if w[0] in "XYE")
+            out.append((z, words["X"], words["Y"]))
+    return np.array(out)
+
+
 def test_prusaslicer_slices_the_stl(cut, tmp_path):
     slicer = _need("prusa-slicer")
     export(cut, tmp_path / "a.stl", thickness_mm=2.0)
     out = _run([slicer, "--export-gcode", "-o", "a.gcode", "a.stl"], tmp_path)
     assert out.returncode == 0, out.stdout + out.stderr
     gcode = (tmp_path / "a.gcode").read_text()
-    assert gcode.count("\nG1 ") > 100
+    moves = _extrusions(gcode)
     # layers up to the plate's thickness (to within one layer height)
-    import re
-
-    top = max(float(z) for z in re.findall(r"^;Z:([0-9.]+)$", gcode, flags=re.M))
-    assert top == pytest.approx(2.0, abs=0.35)
+    assert moves[:, 0].max() == pytest.approx(2.0, abs=0.35)
+    # above the first layer (which has the skirt), the outer perimeter's centre line spans the
+    # part less one extrusion width: the slicer saw the part at its size in mm
+    (width,) = re.findall(r"^; external perimeters extrusion width = ([0-9.]+)mm$", gcode, re.M)
+    upper = moves[moves[:, 0] > moves[:, 0].min()]
+    minx, miny, maxx, maxy = cut.polygons.bounds
+    assert np.ptp(upper[:, 1]) == pytest.approx(maxx - minx - float(width), abs=0.01)
+    assert np.ptp(upper[:, 2]) == pytest.approx(maxy - miny - float(width), abs=0.01)
 
 
 def test_openscad_imports_the_dxf(cut, tmp_path):

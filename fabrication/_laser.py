@@ -1,9 +1,9 @@
 """The 2D laser-cutting flow: density field -> cut paths in millimetres.
 
-Paper 001 §6.1 is the minimum: threshold at 0.5, keep the components anchored to attachment
-points, upsample bilinearly (x2) and extract paths at the iso-value 0.5. Beyond it: simplification
-within a tolerance in mm, removal of features thinner than a minimum size, physical scaling and
-kerf compensation, all on shapely polygons.
+Martínez et al. (2015, §6.1) is the minimum: threshold at 0.5, keep the components anchored to
+attachment points, upsample bilinearly (x2) and extract paths at the iso-value 0.5. Beyond it:
+simplification within a tolerance in mm, removal of features thinner than a minimum size, physical
+scaling and kerf compensation, all on shapely polygons.
 """
 
 from __future__ import annotations
@@ -125,18 +125,7 @@ def cut_paths(
     density = np.asarray(density, dtype=np.float64)
     if density.ndim != 2:
         raise TorchFEMError(f"laser cutting needs a 2D field, got shape {density.shape}")
-    if cell_size_mm is not None and width_mm is not None:
-        raise TorchFEMError("give cell_size_mm or width_mm, not both")
-    if width_mm is not None:
-        if not (np.isfinite(width_mm) and width_mm > 0):
-            raise TorchFEMError(f"width_mm must be a positive finite number, got {width_mm}")
-        h = float(width_mm) / density.shape[0]
-    else:
-        h = 1.0 if cell_size_mm is None else float(cell_size_mm)
-        if not (np.isfinite(h) and h > 0):
-            raise TorchFEMError(
-                f"cell_size_mm must be a positive finite number, got {cell_size_mm}"
-            )
+    h = _cell_size_mm(density.shape[0], cell_size_mm, width_mm)
     for name, v in (
         ("simplify_mm", simplify_mm),
         ("min_feature_mm", min_feature_mm),
@@ -149,17 +138,7 @@ def cut_paths(
     up = upsample(solid, upsample_factor)
     pixel = h / int(upsample_factor)
     field_area = float(np.count_nonzero(up > 0.5)) * pixel * pixel
-    geom = field_polygons(up, 0.5, pixel)
-    if simplify_mm > 0:
-        geom = geom.simplify(simplify_mm, preserve_topology=True)
-    if min_feature_mm > 0:
-        r = 0.5 * float(min_feature_mm)
-        geom = geom.buffer(-r, join_style="mitre").buffer(r, join_style="mitre")
-        geom = geom.buffer(r, join_style="mitre").buffer(-r, join_style="mitre")
-        if geom.is_empty:
-            raise TorchFEMError(
-                f"min_feature_mm={min_feature_mm} removes the whole part; use a smaller value"
-            )
+    geom = _clean(field_polygons(up, 0.5, pixel), simplify_mm, min_feature_mm)
     polys = as_multipolygon(geom)
     if polys.is_empty:
         raise TorchFEMError(
@@ -179,6 +158,36 @@ def cut_paths(
         kerf_mm=float(kerf_mm),
         threshold_level=float(threshold_level),
     )
+
+
+def _cell_size_mm(nx: int, cell_size_mm, width_mm) -> float:
+    """The cell edge in mm from one of ``cell_size_mm`` or the domain's ``width_mm``."""
+    if cell_size_mm is not None and width_mm is not None:
+        raise TorchFEMError("give cell_size_mm or width_mm, not both")
+    if width_mm is not None:
+        if not (np.isfinite(width_mm) and width_mm > 0):
+            raise TorchFEMError(f"width_mm must be a positive finite number, got {width_mm}")
+        return float(width_mm) / nx
+    h = 1.0 if cell_size_mm is None else float(cell_size_mm)
+    if not (np.isfinite(h) and h > 0):
+        raise TorchFEMError(f"cell_size_mm must be a positive finite number, got {cell_size_mm}")
+    return h
+
+
+def _clean(geom, simplify_mm: float, min_feature_mm: float):
+    """Douglas-Peucker within ``simplify_mm``; bars and slits thinner than ``min_feature_mm``
+    removed by an opening and a closing with mitred joins (square corners stay square)."""
+    if simplify_mm > 0:
+        geom = geom.simplify(simplify_mm, preserve_topology=True)
+    if min_feature_mm > 0:
+        r = 0.5 * float(min_feature_mm)
+        geom = geom.buffer(-r, join_style="mitre").buffer(r, join_style="mitre")
+        geom = geom.buffer(r, join_style="mitre").buffer(-r, join_style="mitre")
+        if geom.is_empty:
+            raise TorchFEMError(
+                f"min_feature_mm={min_feature_mm} removes the whole part; use a smaller value"
+            )
+    return geom
 
 
 def _apply_kerf(polys: MultiPolygon, kerf_mm: float) -> MultiPolygon:

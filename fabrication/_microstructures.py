@@ -1,4 +1,4 @@
-"""Mapping design cells to voxel microstructure tiles (paper 003 §7) and assembling them.
+"""Mapping design cells to voxel microstructure tiles (Zhu et al. 2017, §7) and assembling them.
 
 A :class:`TileLibrary` holds voxel tiles, each with an id and a property vector. :func:`map_cells`
 picks for every cell the candidates near its target in property space, then reduces the number of
@@ -67,7 +67,7 @@ class TileLibrary:
 
     def with_half_translations(self) -> TileLibrary:
         """The library plus every tile shifted by half its size along all axes (same properties:
-        the periodic tiling is only translated, paper 003 §7)."""
+        the periodic tiling is only translated; Zhu et al. 2017, §7)."""
         r = self.resolution
         shifted = np.roll(
             self.tiles, shift=(r // 2,) * self.dim, axis=tuple(range(1, self.dim + 1))
@@ -208,9 +208,9 @@ def map_cells(
     """Tiles for every cell: near the cell's target properties, matching across interfaces.
 
     Candidates of a cell are the tiles within ``tolerance`` of its nearest tile in property
-    space. Following paper 003 §7 the cells start from a random candidate (``init="nearest"``:
-    the nearest tile) and a greedy pass swaps candidates to lower the number of mismatched
-    boundary voxels. Unlike the paper's one-cell-at-a-time priority list, each sweep moves all
+    space. Following Zhu et al. (2017, §7) the cells start from a random candidate
+    (``init="nearest"``: the nearest tile) and a greedy pass swaps candidates to lower the number
+    of mismatched boundary voxels. Unlike the paper's one-cell-at-a-time priority list, each sweep moves all
     cells of one colour of a red-black colouring at once to their best candidate: cells of one
     colour share no interface, so every move lowers the total exactly and the pass is vectorized.
 

@@ -1,4 +1,4 @@
-"""Interleaved planks (paper 001's tables and chairs): cross-lap slots where two planks cross.
+"""Cross-lap slots where two planks cross (the tables and chairs of Martínez et al. 2015).
 
 Two flat parts stand upright and cross at right angles along a vertical line. Each gets a slot
 as wide as the other plank is thick (plus a clearance): the first from the top down to the middle

@@ -16,6 +16,7 @@ import numpy as np
 from torchfem.errors import TorchFEMError
 
 FORMAT_VERSIONS = (1,)
+MASKS = ("anchors", "passive_solid", "passive_void")
 
 
 @dataclass(frozen=True)
@@ -88,25 +89,8 @@ def read_result(path) -> ResultData:
     for p in (jpath, npath):
         if not p.is_file():
             raise TorchFEMError(f"{str(path)!r} is not a result directory: {p.name} is missing")
-    try:
-        meta = json.loads(jpath.read_text(encoding="utf-8"))
-    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
-        raise TorchFEMError(f"corrupt {str(jpath)!r}: {exc}") from None
-    if not isinstance(meta, dict):
-        raise TorchFEMError(f"corrupt {str(jpath)!r}: expected a JSON object")
-    version = meta.get("format_version")
-    if isinstance(version, bool) or version not in FORMAT_VERSIONS:  # True == 1 in Python
-        raise TorchFEMError(
-            f"{str(jpath)!r} has format_version {version!r}; this reader knows {FORMAT_VERSIONS}"
-        )
-    try:
-        with np.load(npath, allow_pickle=False) as npz:
-            arrays = {k: npz[k] for k in npz.files}
-    except (OSError, ValueError, zipfile.BadZipFile, EOFError) as exc:
-        raise TorchFEMError(f"corrupt {str(npath)!r}: {exc}") from None
-    for key in ("density", "grid_shape", "cell_size", "origin"):
-        if key not in arrays:
-            raise TorchFEMError(f"corrupt {str(npath)!r}: required array {key!r} is missing")
+    meta = _metadata(jpath)
+    arrays = _arrays(npath)
     density = _numbers(arrays, "density", np.float64, npath)
     grid_shape = tuple(int(n) for n in _numbers(arrays, "grid_shape", np.int64, npath).ravel())
     dim = len(grid_shape)
@@ -120,17 +104,7 @@ def read_result(path) -> ResultData:
     origin = _vector(arrays, "origin", dim, npath)
     if np.any(cell_size <= 0):
         raise TorchFEMError(f"corrupt {str(npath)!r}: cell_size must be positive, got {cell_size}")
-    masks = {}
-    for key in ("anchors", "passive_solid", "passive_void"):
-        if key in arrays:
-            m = _numbers(arrays, key, np.int64, npath)
-            if m.shape != grid_shape:
-                raise TorchFEMError(
-                    f"corrupt {str(npath)!r}: {key} has shape {m.shape}, expected {grid_shape}"
-                )
-            masks[key] = m.astype(bool)
-        else:
-            masks[key] = None
+    masks = {key: _mask(arrays, key, grid_shape, npath) for key in MASKS}
     nodes = None if "nodes" not in arrays else _numbers(arrays, "nodes", np.float64, npath)
     cells = None if "cells" not in arrays else _numbers(arrays, "cells", np.int64, npath)
     if (nodes is None) != (cells is None):
@@ -148,6 +122,47 @@ def read_result(path) -> ResultData:
         metadata=meta,
         arrays=arrays,
     )
+
+
+def _metadata(jpath: Path) -> dict:
+    """``result.json`` as a dict, checked for its ``format_version``."""
+    try:
+        meta = json.loads(jpath.read_text(encoding="utf-8"))
+    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
+        raise TorchFEMError(f"corrupt {str(jpath)!r}: {exc}") from None
+    if not isinstance(meta, dict):
+        raise TorchFEMError(f"corrupt {str(jpath)!r}: expected a JSON object")
+    version = meta.get("format_version")
+    if isinstance(version, bool) or version not in FORMAT_VERSIONS:  # True == 1 in Python
+        raise TorchFEMError(
+            f"{str(jpath)!r} has format_version {version!r}; this reader knows {FORMAT_VERSIONS}"
+        )
+    return meta
+
+
+def _arrays(npath: Path) -> dict:
+    """Every array of ``result.npz`` (no pickles), the required ones checked for presence."""
+    try:
+        with np.load(npath, allow_pickle=False) as npz:
+            arrays = {k: npz[k] for k in npz.files}
+    except (OSError, ValueError, zipfile.BadZipFile, EOFError) as exc:
+        raise TorchFEMError(f"corrupt {str(npath)!r}: {exc}") from None
+    for key in ("density", "grid_shape", "cell_size", "origin"):
+        if key not in arrays:
+            raise TorchFEMError(f"corrupt {str(npath)!r}: required array {key!r} is missing")
+    return arrays
+
+
+def _mask(arrays, key, grid_shape, npath) -> np.ndarray | None:
+    """The optional per-cell bool mask ``key``, or None when the result has none."""
+    if key not in arrays:
+        return None
+    m = _numbers(arrays, key, np.int64, npath)
+    if m.shape != grid_shape:
+        raise TorchFEMError(
+            f"corrupt {str(npath)!r}: {key} has shape {m.shape}, expected {grid_shape}"
+        )
+    return m.astype(bool)
 
 
 def _numbers(arrays, key, dtype, npath) -> np.ndarray:

@@ -2,8 +2,8 @@
 
 Each design cell gets the tile of the built-in library (crosses, box frames, hollow cubes and
 their half-shifted copies) nearest its target volume fraction; a greedy pass then swaps
-candidates to reduce the mismatched voxels across cell faces (paper 003 §7). The assembled voxel
-model is surfaced slab by slab, so it scales to millions of voxels.
+candidates to reduce the mismatched voxels across cell faces (Zhu et al. 2017, §7). The
+assembled voxel model is surfaced slab by slab, so it scales to millions of voxels.
 
     python docs/examples/fabricate_microstructure.py [--small] [--out DIR]
 """

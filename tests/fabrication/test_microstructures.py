@@ -1,4 +1,4 @@
-"""Tile libraries, mapping cells to tiles with boundary matching (paper 003 §7), assembly."""
+"""Tile libraries, mapping cells to tiles with boundary matching (Zhu et al. 2017, §7), assembly."""
 
 import numpy as np
 import pytest
@@ -22,7 +22,7 @@ def test_builtin_families_have_expected_volume_fractions():
     r, w = 16, 4
     # cross in 3D: three orthogonal w x w bars through the centre
     assert cross_tile(r, w, 3).sum() == 3 * w * w * r - 2 * w**3
-    # the box frame is the cross translated by half a tile (paper 003: same properties)
+    # the box frame is the cross translated by half a tile (Zhu et al. 2017: same properties)
     np.testing.assert_array_equal(
         np.roll(cross_tile(r, w, 3), r // 2, axis=(0, 1, 2)), box_frame_tile(r, w, 3)
     )

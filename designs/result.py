@@ -19,7 +19,15 @@ from torchfem.io import write_atomic
 
 FORMAT_VERSION = 1
 
-__all__ = ["FORMAT_VERSION", "Result", "save", "versions", "write_atomic", "write_result"]
+__all__ = [
+    "FORMAT_VERSION",
+    "Result",
+    "output_dir",
+    "save",
+    "versions",
+    "write_atomic",
+    "write_result",
+]
 
 
 def versions() -> dict:
@@ -154,6 +162,20 @@ def write_result(path, result: Result) -> Path:
     write_atomic(path / "result.npz", buf.getvalue())
     write_atomic(path / "result.json", text.encode("utf-8"))
     return path
+
+
+def output_dir(out) -> Path | None:
+    """``out`` as a directory that exists (created if needed), or None for None; a clear error
+    when the path is a file."""
+    if out is None:
+        return None
+    out = Path(out)
+    if out.exists() and not out.is_dir():
+        from torchfem.errors import TorchFEMError
+
+        raise TorchFEMError(f"output path {str(out)!r} exists and is not a directory")
+    out.mkdir(parents=True, exist_ok=True)
+    return out
 
 
 def save(result, out) -> dict[str, Path]:

@@ -2,25 +2,35 @@
 
 Given a hexahedral mesh, fixed vertices, load cases and the displacements wanted at selected
 vertices, find per-element Young's moduli within bounds so that the simulated displacements match.
+
+``run(problem, settings, *, out=, resume=, callback=, device=) -> MaterialResult``; built-in
+problems ``bar`` and ``figure`` (:func:`builtin`); problems load from TOML with
+:meth:`Problem.from_toml`.
 """
 
 from .adjacency import distinct_values, face_adjacency, regions
+from .admm import hard_threshold
 from .fidelity import Fidelity
 from .metrics import Quantization, displacement_errors, modulus_error, quantize
-from .optimize import Result, Settings, hard_threshold, run
-from .output import middle_slice, write_result
-from .problem import LoadCase, Problem, load_problem, problem_from_dict
-from .problems import bar_ground_truth, bar_problem, figure_mask, figure_problem
+from .output import middle_slice
+from .problem import LoadCase, Problem
+from .problem_file import load_problem, problem_from_dict
+from .problems import BUILTINS, bar_ground_truth, bar_problem, builtin, figure_mask, figure_problem
+from .result import MaterialResult
+from .run import run
+from .settings import Settings
 
 __all__ = [
+    "BUILTINS",
     "Fidelity",
     "LoadCase",
+    "MaterialResult",
     "Problem",
     "Quantization",
-    "Result",
     "Settings",
     "bar_ground_truth",
     "bar_problem",
+    "builtin",
     "displacement_errors",
     "distinct_values",
     "face_adjacency",
@@ -34,5 +44,4 @@ __all__ = [
     "quantize",
     "regions",
     "run",
-    "write_result",
 ]

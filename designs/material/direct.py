@@ -1,12 +1,13 @@
-"""The fidelity's hot path on the CPU: K(x) = Σ_e x_e K_e⁰ assembled by one sparse product and
-factorized by PARDISO with its symbolic analysis done once.
+"""The fidelity's hot path on the CPU: K(x) = Σ_e x_e K_e⁰ assembled by one sparse product (the
+core's linear scale map) and factorized by PARDISO with its symbolic analysis done once.
 
 Material design evaluates the fidelity hundreds of times on one mesh, and only the per-element
 scale x changes. The element matrices K_e⁰ (unit modulus) are therefore computed once and folded
-into a sparse map ``P`` (nnz_upper, n_cells) from x to the upper-triangle CSR values of K on the
-free dofs, so assembly is ``P @ x`` and the gradient of λᵀK(x)u is ``Pᵀ w`` with w the pairwise
-products of λ and u on the pattern. PARDISO's fill-reducing ordering depends on the pattern only,
-so it is computed once (phase 11) and every new x costs one numeric factorization (phase 22).
+into the sparse map ``P`` (nnz_upper, n_cells) from x to the upper-triangle CSR values of K on the
+free dofs (:meth:`torchfem.assembly.Assembler.scale_map`), so assembly is ``P @ x``, and the
+gradient of λᵀK(x)u is λ_eᵀ K_e⁰ u_e per cell (:meth:`torchfem.assembly.Assembler.cell_bilinear`).
+PARDISO's fill-reducing ordering depends on the pattern only, so it is computed once (phase 11)
+and every new x costs one numeric factorization (phase 22).
 
 On large meshes a factorization is also reused: between L-BFGS-B steps and ADMM iterations K(x)
 changes little, so K(x) u = b is solved by CG preconditioned with the factor of an earlier, nearby
@@ -15,8 +16,8 @@ combination of the last solutions, and the adjoint the same way; a new factoriza
 the contrast bound is exceeded, CG does not converge in a few iterations, or CG has become
 costlier than the factor's average evaluation (:meth:`DirectFidelity._prepare`).
 
-This replaces the torch autograd path (:meth:`Fidelity.__call__`), which gives the same numbers
-with a fresh assembly, analysis and graph per call.
+The torch path (:meth:`Fidelity.__call__`, the core's differentiable solve) gives the same
+numbers with a fresh assembly, analysis and graph per call, and runs off the CPU.
 """
 
 from __future__ import annotations
@@ -31,8 +32,10 @@ from torchfem import Elasticity
 from torchfem.linalg import PardisoCholesky
 
 
-class LinearStiffness:
-    """K(x) = Σ_e x_e K_e⁰ restricted to the free dofs, as upper-triangle CSR values ``P @ x``.
+class StiffnessMap:
+    """K(x) = Σ_e x_e K_e⁰ on the free dofs as upper-triangle CSR values ``P @ x``, from the core's
+    linear scale map (:meth:`torchfem.assembly.Assembler.scale_map`) restricted to the rows of
+    the upper triangle (the triangle PARDISO reads).
 
     Parameters
     ----------
@@ -43,43 +46,28 @@ class LinearStiffness:
     ----------
     n : number of free dofs; ``free_dofs`` (n,) their global indices.
     indptr, indices : CSR structure (sorted) of the upper triangle of K on free dofs.
-    cell_dofs : (n_cells, kd) free-dof index per cell entry, n for a fixed dof.
-    P : (nnz, n_cells) sparse map from the scale x to the CSR values.
-    Ke0 : (kd, kd) element matrix shared by all cells (a Grid) or (n_cells, kd, kd).
+    P : (nnz_upper, n_cells) scipy CSR map from the scale x to those values.
+    Ke0 : (1, kd, kd) element matrix shared by all cells (equal cells: a Grid, or a mesh cut
+        from one) or (n_cells, kd, kd).
     """
 
     def __init__(self, model: Elasticity):
-        mesh = model.mesh
-        free = (~model.fixed).cpu()
-        self.free_dofs = torch.nonzero(free).reshape(-1).numpy()
-        n = self.n = len(self.free_dofs)
-        self.n_dofs = len(free)
-        index = torch.full(free.shape, -1, dtype=torch.long)
-        index[free] = torch.arange(n)
+        self.assembler = asm = model.assembler
+        self.free_dofs = asm.free_dofs.cpu().numpy()
+        self.n = asm.n_free
+        self.n_dofs = int(asm.free.shape[0])
         Ke0 = model.element_stiffness().detach().cpu()  # (m, kd, kd) at unit scale
-        m, kd, _ = Ke0.shape
-        local = index[mesh.cell_dofs.cpu()]  # (m, kd) reduced dof or -1
-        r = local[:, :, None].expand(m, kd, kd)
-        c = local[:, None, :].expand(m, kd, kd)
-        keep = ((r >= 0) & (c >= 0) & (r <= c)).reshape(-1)
-        key = (r.reshape(-1) * n + c.reshape(-1))[keep]
-        unique, slot = torch.unique(key, return_inverse=True)  # sorted: row-major CSR order
-        del key
-        rows, cols = unique // n, unique % n
-        counts = torch.bincount(rows, minlength=n)
-        self.indptr = np.concatenate([[0], np.cumsum(counts.numpy())]).astype(np.int32)
-        self.indices = cols.numpy().astype(np.int32)
-        cell = torch.arange(m).repeat_interleave(kd * kd)[keep]
-        vals = Ke0.reshape(-1)[keep].numpy()
-        # duplicates (one dof pair in several cells of one slot) are summed by the COO -> CSR step
-        self.P = sp.csr_matrix(
-            (vals, (slot.numpy(), cell.numpy())), shape=(len(unique), m), dtype=np.float64
+        shared = bool(torch.equal(Ke0, Ke0[:1].expand_as(Ke0)))
+        self.Ke0 = Ke0[:1].contiguous() if shared else Ke0.contiguous()
+        fmap = asm.scale_map(self.Ke0)  # (nnz, n_cells) torch CSR
+        full = sp.csr_matrix(
+            (fmap.values().numpy(), fmap.col_indices().numpy(), fmap.crow_indices().numpy()),
+            shape=tuple(fmap.shape),
         )
-        self.nnz = len(unique)
-        # for the gradient: reduced dof per cell entry, fixed dofs -> a zero row at index n
-        self.cell_dofs = torch.where(local >= 0, local, n).numpy()
-        shared = bool(torch.equal(Ke0, Ke0[:1].expand_as(Ke0)))  # a Grid's single matrix
-        self.Ke0 = Ke0[0].numpy().copy() if shared else Ke0.contiguous().numpy()
+        indptr, indices, upper = asm.pattern.upper_triangle
+        self.indptr, self.indices = indptr.astype(np.int32), indices.astype(np.int32)
+        self.P = full[upper]
+        self.nnz = len(upper)
 
     def matrix(self, x: np.ndarray) -> sp.csr_matrix:
         """The upper triangle of K(x) on free dofs, (n, n) CSR with sorted indices."""
@@ -89,27 +77,20 @@ class LinearStiffness:
 
     def bilinear_grad(self, lam: np.ndarray, u: np.ndarray) -> np.ndarray:
         """∂/∂x of Σ_k λ_kᵀ K(x) u_k, i.e. (Σ_k λ_{k,e}ᵀ K_e⁰ u_{k,e})_e, for (n, k) ``lam``, ``u``
-        on free dofs: gathered per cell (fixed dofs read 0) and contracted with K_e⁰."""
-        k = u.shape[1]
-        pad = np.zeros((1, k))
-        Ue = np.concatenate([u, pad])[self.cell_dofs]  # (m, kd, k)
-        Le = np.concatenate([lam, pad])[self.cell_dofs]
-        if self.Ke0.ndim == 2:  # one matrix shared by all cells (a Grid)
-            KU = np.einsum("ab,mbk->mak", self.Ke0, Ue)
-        else:
-            KU = np.einsum("mab,mbk->mak", self.Ke0, Ue)
-        return np.einsum("mak,mak->m", Le, KU)
+        on free dofs (:meth:`torchfem.assembly.Assembler.cell_bilinear`)."""
+        g = self.assembler.cell_bilinear(self.Ke0, torch.from_numpy(lam), torch.from_numpy(u))
+        return g.numpy()
 
 
 class PardisoFactor:
-    """PARDISO (symmetric positive definite) for the matrices of one :class:`LinearStiffness`:
+    """PARDISO (symmetric positive definite) for the matrices of one :class:`StiffnessMap`:
     the core's :class:`~torchfem.linalg.PardisoCholesky` on its upper-triangle structure, so the
     symbolic analysis runs once and every new matrix is one numeric factorization (single-
     threaded with minimum-degree ordering below :data:`torchfem.linalg.pardiso.SERIAL_BELOW`
     unknowns, where PARDISO's threads wait longer than they compute; nested dissection above).
     """
 
-    def __init__(self, K: LinearStiffness):
+    def __init__(self, K: StiffnessMap):
         self.chol = PardisoCholesky(K.indptr, K.indices)
 
     @property
@@ -174,7 +155,7 @@ class DirectFidelity:
         # rigid-body modes left free give a singular K that PARDISO need not detect (it depends
         # on the pivot order), so check the supports up front, as the core's solve does
         model.check_constraints_once()
-        self.K = LinearStiffness(model)
+        self.K = StiffnessMap(model)
         self.factor = PardisoFactor(self.K)
         self.dim = model.dim
         self.n_nodes = model.mesh.n_nodes

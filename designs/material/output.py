@@ -1,25 +1,21 @@
-"""Writing a material-design run: the result directory (``docs/results.md``), the material map as
-.vtu for ParaView, and optionally one STL per material region for multi-material printing."""
+"""The files of a material-design run beside result.npz/json: the material map as .vtu for
+ParaView and one STL per material region for multi-material printing; and the grid views of a
+per-cell field."""
 
 from __future__ import annotations
 
 from pathlib import Path
 
 import numpy as np
-import torch
 
 from torchfem.errors import TorchFEMError
 
-from ..result import Result as DesignResult
-from ..result import write_result as _write_dir
-from .optimize import Result, settings_dict
 
-
-def _grid_form(result: Result):
+def grid_form(problem):
     """(density, cell_size, origin, to_grid) for the result directory: the problem's grid with
     density 1 on the mesh's cells, or for a mesh not cut from a grid a one-cell bounding box
-    (the mesh itself is then in the ``nodes`` / ``cells`` arrays)."""
-    p = result.problem
+    (the mesh itself is then in the ``nodes`` / ``cells`` arrays) and ``to_grid`` None."""
+    p = problem
     if p.grid is not None and p.grid_cells is not None:
         g = p.grid
         dens = np.zeros(g.n_cells)
@@ -48,59 +44,7 @@ def middle_slice(problem, field) -> np.ndarray:
     return g[:, g.shape[1] // 2, :].T
 
 
-def design_result(result: Result) -> DesignResult:
-    """The run as a :class:`designs.result.Result` (format version 1)."""
-    p = result.problem
-    density, cell_size, origin, to_grid = _grid_form(result)
-    E = result.E.detach().cpu().numpy()
-    q = result.quantization
-    fields = {
-        "nodes": p.mesh.nodes.cpu().numpy(),
-        "cells": p.mesh.cells.cpu().numpy().astype(np.int64),
-        "youngs_modulus": E,
-        "region": q.labels.astype(np.int64),
-        "displacement": result.u.detach().cpu().numpy(),
-    }
-    desc = {
-        "nodes": "hexahedral mesh vertices (n_nodes, 3)",
-        "cells": "hexahedra (n_cells, 8), VTK order, meshio type 'hexahedron'",
-        "youngs_modulus": "Young's modulus per mesh cell in Pa (n_cells,)",
-        "region": "material region per mesh cell (n_cells,)",
-        "displacement": "displacements per load case (n_cases, n_nodes, 3)",
-    }
-    anchors = None
-    if to_grid is not None:
-        fields["youngs_modulus_grid"] = to_grid(E)
-        desc["youngs_modulus_grid"] = "Young's modulus in Pa on the grid (0 outside the mesh)"
-        touched = torch.zeros(p.mesh.n_nodes, dtype=torch.bool)
-        touched[p.fixed.cpu()] = True
-        for lc in p.load_cases:
-            touched[lc.force_vertices.cpu()] = True
-        anchors = to_grid(touched[p.mesh.cells.cpu()].any(1).numpy(), False)
-    if p.E_true is not None:
-        fields["youngs_modulus_true"] = p.E_true.cpu().numpy()
-        desc["youngs_modulus_true"] = "ground-truth Young's modulus per mesh cell in Pa"
-    if q.E_snapped is not None:
-        fields["youngs_modulus_snapped"] = q.E_snapped.cpu().numpy()
-        desc["youngs_modulus_snapped"] = "moduli snapped to the palette, Pa"
-    return DesignResult(
-        design="material",
-        density=density,
-        cell_size=cell_size,
-        origin=origin,
-        problem=p.to_dict(),
-        settings=settings_dict(result.settings),
-        summary=result.summary(),
-        history=result.history,
-        timings={"total_s": result.time_s},
-        anchors=anchors,
-        fields=fields,
-        field_descriptions=desc,
-        length_unit=result.problem.length_unit,
-    )
-
-
-def write_vtu(path, result: Result) -> Path:
+def write_vtu(path, result) -> Path:
     """The material map as .vtu: cell data ``E`` (Pa), ``region``, ``E_true``; point data
     ``u_<case>`` (displacements)."""
     from torchfem.io import write_mesh
@@ -135,30 +79,19 @@ def region_surface(mesh, cells: np.ndarray):
     return surf
 
 
-def write_region_stls(folder, result: Result) -> list[Path]:
-    """One binary STL per material region, ``region_<k>.stl``, in millimetres when the problem's
-    length unit is m or cm (model units otherwise), through fabrication's STL exporter."""
+#: STL files are in millimetres for meshes in these units (printers read mm).
+TO_MM = {"m": 1000.0, "cm": 10.0, "mm": 1.0}
+
+
+def write_region_stl(path, result, region: int) -> Path:
+    """Region ``region``'s closed surface as a binary STL at ``path``, in millimetres when the
+    problem's length unit is m, cm or mm (model units otherwise), through fabrication's STL
+    exporter."""
     from fabrication import export
 
     p = result.problem
     labels = result.quantization.labels
-    scale = {"m": 1000.0, "cm": 10.0}.get(p.length_unit, 1.0)
-    folder = Path(folder)
-    out = []
-    for k in range(int(labels.max()) + 1):
-        surf = region_surface(p.mesh, np.flatnonzero(labels == k))
-        surf.apply_scale(scale)
-        out.append(folder / f"region_{k}.stl")
-        export(surf, out[-1])
-    return out
-
-
-def write_result(path, result: Result, *, vtu: bool = True, stl: bool = False) -> Path:
-    """Write the result directory for ``result``: ``result.npz`` + ``result.json`` (format 1),
-    ``material.vtu`` and, with ``stl=True``, ``region_<k>.stl`` per region (mm)."""
-    path = _write_dir(path, design_result(result))
-    if vtu:
-        write_vtu(path / "material.vtu", result)
-    if stl:
-        write_region_stls(path, result)
-    return path
+    surf = region_surface(p.mesh, np.flatnonzero(labels == region))
+    surf.apply_scale(TO_MM.get(p.length_unit, 1.0))
+    export(surf, path)
+    return Path(path)

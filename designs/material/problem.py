@@ -1,25 +1,51 @@
 """The material-design problem: a hex mesh, supports, load cases with observed displacements, bounds
-on Young's modulus and the regularization (Li & Zheng 2022, eq. 8), built in code or from TOML.
+on Young's modulus and the regularization (Li & Zheng 2022, eq. 8).
+
+:class:`Problem` and :class:`LoadCase` derive from :class:`designs.config.Config`: the scalar
+fields are checked against their declared types when a problem is built (in code, from TOML or
+from the command line), the mesh and the index and displacement arrays by :meth:`Problem.check`.
+TOML files go through their own tables of the same layer (:mod:`.problem_file`).
 """
 
 from __future__ import annotations
 
-import tomllib
-from dataclasses import dataclass, field, replace
-from pathlib import Path
+import dataclasses
+import hashlib
+from dataclasses import dataclass, field
+from typing import Any, Literal
 
 import numpy as np
 import torch
 
-from torchfem import Grid, Mesh
 from torchfem.errors import TorchFEMError
+
+from ..config import Config, NonNegativeFloat, PoissonRatio, PositiveFloat
 
 REGULARIZATIONS = ("l0", "l2")
 WEIGHTINGS = ("mean", "sum")
 
 
+def _tensor(value, dtype, name: str) -> torch.Tensor:
+    """``value`` as a tensor of ``dtype`` (lists, numpy arrays and tensors), or a clear error."""
+    if isinstance(value, torch.Tensor):
+        return value if value.dtype == dtype else value.to(dtype)
+    try:
+        return torch.as_tensor(np.asarray(value, dtype=np.float64)).to(dtype)
+    except (TypeError, ValueError):
+        raise TorchFEMError(f"{name} = {value!r}: expected numbers") from None
+
+
+def _indices(value, name: str) -> torch.Tensor:
+    t = _tensor(value, torch.float64, name) if not isinstance(value, torch.Tensor) else value
+    if t.is_floating_point():
+        if not bool((t == t.round()).all()):
+            raise TorchFEMError(f"{name}: vertex indices must be whole numbers")
+        t = t.long()
+    return t.reshape(-1).long()
+
+
 @dataclass(frozen=True)
-class LoadCase:
+class LoadCase(Config):
     """One force–displacement pair.
 
     Attributes
@@ -32,65 +58,76 @@ class LoadCase:
         :meth:`Problem.with_synthetic_targets` fills them from a forward solve.
     """
 
-    force_vertices: torch.Tensor
-    forces: torch.Tensor
-    target_vertices: torch.Tensor
-    targets: torch.Tensor | None = None
+    force_vertices: Any
+    forces: Any
+    target_vertices: Any
+    targets: Any = None
+
+    def check(self) -> None:
+        """Lists and arrays become tensors (indices long, forces and targets float64); shapes
+        against the mesh are checked by :meth:`Problem.check`."""
+        set_ = object.__setattr__
+        set_(self, "force_vertices", _indices(self.force_vertices, "force_vertices"))
+        set_(self, "target_vertices", _indices(self.target_vertices, "target_vertices"))
+        forces = _tensor(self.forces, torch.float64, "forces")
+        set_(self, "forces", forces if forces.is_floating_point() else forces.double())
+        if self.targets is not None:
+            targets = _tensor(self.targets, torch.float64, "targets")
+            set_(self, "targets", targets if targets.is_floating_point() else targets.double())
 
 
 @dataclass(frozen=True)
-class Problem:
+class Problem(Config):
     """Find per-element Young's moduli E in [E_min, E_max] so that S u(E) matches the targets.
 
     Attributes
     ----------
-    mesh : an all-hexahedron :class:`~torchfem.Mesh` or 3D :class:`~torchfem.Grid` (model units,
-        e.g. m).
+    mesh : an all-hexahedron Mesh or 3D Grid (model units, e.g. m).
     fixed : (f,) long, clamped vertices (all three components).
-    load_cases : the force–displacement pairs; all are solved as right-hand sides of one
-        factorization.
+    load_cases : the force–displacement pairs (:class:`LoadCase`); all are solved as right-hand
+        sides of one factorization.
     nu : Poisson's ratio, the same for every element.
-    E_min, E_max : bounds on Young's modulus in Pa, ``0 < E_min < E_max``.
-    regularization : ``"l0"`` (ADMM, paper §3.3) or ``"l2"`` (Σ (E_i − E_j)², Xu et al.).
-    mu : regularization weight μ (on the scaled variable E/E_ref, see below).
+    E_min, E_max : bounds on Young's modulus in Pa, 0 < E_min < E_max.
+    regularization : ``"l0"`` (ADMM, paper §3.3) or ``"l2"`` (Σ (E_i − E_j)², Xu et al. 2015).
+    mu : regularization weight μ (on the scaled variable E/E_ref, see weights).
     r_p : ADMM penalty r_p (L0 only). The ratio μ/r_p sets the hard threshold
         (E_i − E_j)² > 2μ/r_p and with it the sparsity (paper Figs. 5–6).
-    weights : how μ and r_p are read. ``"mean"`` (default): per observed displacement component
-        and per adjacent pair, i.e. they weigh the *mean* of the pair terms against the *mean*
-        squared (u_ref-scaled) misfit, so that the same values hold on coarse and fine meshes
-        of one shape; the optimizer multiplies both by n_obs / n_pairs (:meth:`weight_scale`).
-        ``"sum"``: the paper's sums as they stand (eq. 8 with the u_ref-scaled fidelity).
-    E_ref : scale of the optimization variable x = E/E_ref in Pa; default E_max/10, so the bounds
-        read as in the paper (0 ≤ x ≤ 10).
-    E_init : uniform initial modulus in Pa; default: the best uniform fit of the targets.
+    weights : how μ and r_p are read: ``"mean"`` per observed displacement component and per
+        adjacent pair (the same values hold on coarse and fine meshes of one shape), ``"sum"``
+        the paper's sums as they stand (eq. 8 with the u_ref-scaled fidelity).
+    E_ref : scale of the optimization variable x = E/E_ref in Pa (default E_max/10, so the
+        bounds read as in the paper, 0 ≤ x ≤ 10).
+    E_init : uniform initial modulus in Pa (default: the best uniform fit of the targets).
     E_true : optional (n_cells,) ground truth in Pa, for ε_E and for synthetic targets.
-    grid : the :class:`~torchfem.Grid` the mesh was cut from, if any, and ``grid_cells`` (n_cells,)
-        the index of each mesh cell in it (result directories store the grid form then).
+    grid : the Grid the mesh was cut from, if any, and ``grid_cells`` (n_cells,) the index of
+        each mesh cell in it (result directories store the grid form then).
     name : a label for reports.
-    length_unit : unit of the node coordinates (``"m"``, ``"mm"`` or ``"model"``).
+    length_unit : unit of the node coordinates (``"m"``, ``"cm"``, ``"mm"`` or ``"model"``).
     """
 
-    mesh: Mesh
-    fixed: torch.Tensor
-    load_cases: tuple[LoadCase, ...]
-    nu: float = 0.3
-    E_min: float = 1e5
-    E_max: float = 1e8
-    regularization: str = "l0"
-    mu: float = 2e-6
-    r_p: float = 2e-4
-    weights: str = "mean"
-    E_ref: float | None = None
-    E_init: float | None = None
-    E_true: torch.Tensor | None = None
-    grid: Grid | None = field(default=None, repr=False)
-    grid_cells: torch.Tensor | None = field(default=None, repr=False)
+    mesh: Any
+    fixed: Any
+    load_cases: Any
+    nu: PoissonRatio = 0.3
+    E_min: PositiveFloat = 1e5
+    E_max: PositiveFloat = 1e8
+    regularization: Literal["l0", "l2"] = "l0"
+    mu: NonNegativeFloat = 2e-6
+    r_p: PositiveFloat = 2e-4
+    weights: Literal["mean", "sum"] = "mean"
+    E_ref: PositiveFloat | None = None
+    E_init: PositiveFloat | None = None
+    E_true: Any = None
+    grid: Any = field(default=None, repr=False)
+    grid_cells: Any = field(default=None, repr=False)
     name: str = "material"
-    length_unit: str = "model"
+    length_unit: Literal["m", "cm", "mm", "model"] = "model"
 
-    def __post_init__(self):
-        validate(self)
+    def check(self) -> None:
+        """The rules between fields and the mesh (each scalar's own range is in its type)."""
+        _check(self)
 
+    # ------------------------------------------------------------------ derived values
     @property
     def e_ref(self) -> float:
         return float(self.E_ref) if self.E_ref is not None else self.E_max / 10.0
@@ -117,6 +154,38 @@ class Problem:
             return 1.0
         return self.n_observed / n_pairs
 
+    # ------------------------------------------------------------------ copies
+    def replace(self, **changes) -> Problem:
+        """A copy with some fields changed (checked again)."""
+        return dataclasses.replace(self, **changes)
+
+    def to(self, device) -> Problem:
+        """The problem with its mesh and arrays on ``device``."""
+        device = torch.device(device)
+        if self.mesh.device == device:
+            return self
+
+        def move(t):
+            return None if t is None else t.to(device)
+
+        cases = tuple(
+            dataclasses.replace(
+                lc,
+                force_vertices=move(lc.force_vertices),
+                forces=move(lc.forces),
+                target_vertices=move(lc.target_vertices),
+                targets=move(lc.targets),
+            )
+            for lc in self.load_cases
+        )
+        return dataclasses.replace(
+            self,
+            mesh=self.mesh.to(device),
+            fixed=move(self.fixed),
+            load_cases=cases,
+            E_true=move(self.E_true),
+        )
+
     def with_synthetic_targets(self, E_true=None, backend: str = "auto") -> Problem:
         """A copy whose targets are the displacements of a forward solve with ``E_true`` (Pa,
         (n_cells,); default ``self.E_true``) at each case's target vertices."""
@@ -125,13 +194,31 @@ class Problem:
         E = self.E_true if E_true is None else torch.as_tensor(E_true, dtype=torch.float64)
         if E is None:
             raise TorchFEMError("synthetic targets need a ground-truth E (E_true)")
+        E = E.to(self.mesh.device)
         fid = Fidelity(self, backend=backend, need_targets=False)
         u = fid.displacements(E.to(self.mesh.dtype) / self.e_ref)
         cases = tuple(
-            replace(lc, targets=u[k, lc.target_vertices].detach().clone())
+            dataclasses.replace(lc, targets=u[k, lc.target_vertices].detach().clone())
             for k, lc in enumerate(self.load_cases)
         )
-        return replace(self, load_cases=cases, E_true=E)
+        return dataclasses.replace(self, load_cases=cases, E_true=E)
+
+    # ------------------------------------------------------------------ plain data
+    @classmethod
+    def from_dict(cls, data: dict, *, source: str | None = None, base=".") -> Problem:
+        """Build from the tables of a problem TOML file (``[mesh]``, ``[material]``, …; see
+        :mod:`.problem_file`), files named there relative to ``base``."""
+        from .problem_file import problem_from_dict
+
+        return problem_from_dict(data, base=base, source=source)
+
+    @classmethod
+    def from_toml(cls, path, **overrides) -> Problem:
+        """Read a problem from a TOML file (format in ``docs/material.md``); ``overrides``
+        replace problem fields (e.g. ``mu=``)."""
+        from .problem_file import load_problem
+
+        return load_problem(path, **overrides)
 
     def to_dict(self) -> dict:
         """The problem as plain data (the keys of its TOML file, arrays as lists)."""
@@ -141,7 +228,11 @@ class Problem:
 
         return {
             "name": self.name,
-            "mesh": {"n_nodes": self.mesh.n_nodes, "n_cells": self.mesh.n_cells},
+            "mesh": {
+                "n_nodes": self.mesh.n_nodes,
+                "n_cells": self.mesh.n_cells,
+                "unit": self.length_unit,
+            },
             "material": {
                 "nu": self.nu,
                 "E_min": self.E_min,
@@ -167,8 +258,18 @@ class Problem:
             ],
         }
 
+    def digest(self) -> str:
+        """SHA-256 of everything that defines the problem's iterates: the plain data of
+        :meth:`to_dict` and the mesh's nodes and cells (a checkpoint must match it)."""
+        import json
 
-# ---------------------------------------------------------------------------- validation
+        h = hashlib.sha256(json.dumps(self.to_dict(), sort_keys=True).encode())
+        for t in (self.mesh.nodes, self.mesh.cells):
+            h.update(t.detach().cpu().contiguous().numpy().tobytes())
+        return h.hexdigest()
+
+
+# ---------------------------------------------------------------------------- checks
 def _check_vertices(name: str, v: torch.Tensor, n_nodes: int) -> None:
     if v.dim() != 1 or len(v) == 0:
         raise TorchFEMError(f"{name} must be a non-empty list of vertex indices")
@@ -180,187 +281,68 @@ def _check_vertices(name: str, v: torch.Tensor, n_nodes: int) -> None:
         )
 
 
-def validate(p: Problem) -> None:
-    """Raise :class:`TorchFEMError` naming the first bad value of ``p``."""
+def _check(p: Problem) -> None:
+    """Raise :class:`TorchFEMError` naming the first bad value of ``p``; normalize its arrays
+    (indices long, E_true in the mesh's dtype, load cases a tuple)."""
     mesh = p.mesh
+    if not all(hasattr(mesh, a) for a in ("cell_type", "nodes", "cells", "n_nodes")):
+        raise TorchFEMError(f"mesh must be a torchfem Mesh or Grid, got {type(mesh).__name__}")
     if mesh.cell_type != "hexahedron":
         raise TorchFEMError(
             f"material design needs an all-hexahedron mesh, got {mesh.cell_type!r} cells"
         )
-    if not (np.isfinite(p.E_min) and np.isfinite(p.E_max)) or p.E_min <= 0:
-        raise TorchFEMError(f"E_min must be a positive finite modulus, got {p.E_min}")
     if p.E_min >= p.E_max:
         raise TorchFEMError(f"E_min must be below E_max, got E_min={p.E_min} >= E_max={p.E_max}")
-    if not (-1.0 < p.nu < 0.5):
-        raise TorchFEMError(f"Poisson's ratio must be in (-1, 0.5), got {p.nu}")
-    if p.regularization not in REGULARIZATIONS:
-        raise TorchFEMError(
-            f"regularization must be one of {REGULARIZATIONS}, got {p.regularization!r}"
-        )
-    if p.weights not in WEIGHTINGS:
-        raise TorchFEMError(f"weights must be one of {WEIGHTINGS}, got {p.weights!r}")
-    if not (p.mu >= 0 and np.isfinite(p.mu)):
-        raise TorchFEMError(f"mu must be a finite weight >= 0, got {p.mu}")
-    if p.regularization == "l0" and not (p.r_p > 0 and np.isfinite(p.r_p)):
-        raise TorchFEMError(f"r_p must be a finite penalty > 0, got {p.r_p}")
-    if p.E_ref is not None and not p.E_ref > 0:
-        raise TorchFEMError(f"E_ref must be positive, got {p.E_ref}")
     if p.E_init is not None and not (p.E_min <= p.E_init <= p.E_max):
         raise TorchFEMError(f"E_init={p.E_init} is outside [E_min, E_max]=[{p.E_min}, {p.E_max}]")
-    if p.fixed is None or len(p.fixed) == 0:
+    set_ = object.__setattr__
+    fixed = None if p.fixed is None else _indices(p.fixed, "fixed")
+    if fixed is None or len(fixed) == 0:
         raise TorchFEMError(
             "no fixed vertices: the structure would float freely; give the clamped vertices"
         )
-    _check_vertices("fixed", p.fixed, mesh.n_nodes)
-    if len(p.load_cases) == 0:
+    _check_vertices("fixed", fixed, mesh.n_nodes)
+    set_(p, "fixed", fixed)
+    cases = p.load_cases
+    if isinstance(cases, LoadCase):
+        cases = (cases,)
+    cases = tuple(cases or ())
+    if len(cases) == 0:
         raise TorchFEMError("give at least one load case (forces and target displacements)")
-    for k, lc in enumerate(p.load_cases):
-        where = f"load case {k}"
-        _check_vertices(f"{where}: target_vertices", lc.target_vertices, mesh.n_nodes)
-        if len(lc.force_vertices) == 0 or not bool((lc.forces != 0).any()):
-            raise TorchFEMError(
-                f"{where}: targets without forces; every load case needs a non-zero force "
-                "(observed vertices without load belong to a case that has one)"
-            )
-        _check_vertices(f"{where}: force_vertices", lc.force_vertices, mesh.n_nodes)
-        if lc.forces.shape != (len(lc.force_vertices), 3):
-            raise TorchFEMError(
-                f"{where}: forces must have shape ({len(lc.force_vertices)}, 3), "
-                f"got {tuple(lc.forces.shape)}"
-            )
-        if lc.targets is not None and lc.targets.shape != (len(lc.target_vertices), 3):
-            raise TorchFEMError(
-                f"{where}: targets must have shape ({len(lc.target_vertices)}, 3), "
-                f"got {tuple(lc.targets.shape)}"
-            )
-        if lc.targets is not None and not torch.isfinite(lc.targets).all():
-            raise TorchFEMError(f"{where}: targets contain NaN or inf")
-    if p.E_true is not None and p.E_true.shape != (mesh.n_cells,):
+    for k, lc in enumerate(cases):
+        if not isinstance(lc, LoadCase):
+            raise TorchFEMError(f"load case {k} must be a LoadCase, got {type(lc).__name__}")
+        _check_case(k, lc, mesh.n_nodes)
+    set_(p, "load_cases", cases)
+    if p.E_true is not None:
+        E = _tensor(p.E_true, mesh.dtype, "E_true")
+        if E.shape != (mesh.n_cells,):
+            raise TorchFEMError(f"E_true must have shape ({mesh.n_cells},), got {tuple(E.shape)}")
+        if not bool(torch.isfinite(E).all()) or not bool((E > 0).all()):
+            raise TorchFEMError("E_true must be positive finite moduli")
+        set_(p, "E_true", E)
+
+
+def _check_case(k: int, lc: LoadCase, n_nodes: int) -> None:
+    where = f"load case {k}"
+    _check_vertices(f"{where}: target_vertices", lc.target_vertices, n_nodes)
+    if len(lc.force_vertices) == 0 or not bool((lc.forces != 0).any()):
         raise TorchFEMError(
-            f"E_true must have shape ({mesh.n_cells},), got {tuple(p.E_true.shape)}"
+            f"{where}: targets without forces; every load case needs a non-zero force "
+            "(observed vertices without load belong to a case that has one)"
         )
-
-
-# ---------------------------------------------------------------------------- TOML
-def _vertices(mesh: Mesh, spec, name: str) -> torch.Tensor:
-    """Vertex indices from a list of ints or a table ``{box = [[lo], [hi]]}``."""
-    if isinstance(spec, dict):
-        if "box" not in spec:
-            raise TorchFEMError(f"{name}: give a list of vertex indices or {{box = [lo, hi]}}")
-        lo, hi = spec["box"]
-        sel = mesh.select_nodes(box=(lo, hi))
-        if len(sel) == 0:
-            raise TorchFEMError(f"{name}: the box {spec['box']} contains no vertices")
-        return sel
-    try:
-        v = torch.as_tensor(np.asarray(spec, dtype=np.int64).reshape(-1))
-    except (TypeError, ValueError):
-        raise TorchFEMError(f"{name}: expected vertex indices, got {spec!r}") from None
-    return v
-
-
-def _array(spec, base: Path, name: str) -> torch.Tensor:
-    """A float array inline or from a .npy file path."""
-    if isinstance(spec, str):
-        path = (base / spec).resolve()
-        if not path.exists():
-            raise FileNotFoundError(f"{name}: no such file {path}")
-        return torch.as_tensor(np.load(path, allow_pickle=False), dtype=torch.float64)
-    try:
-        return torch.as_tensor(np.asarray(spec, dtype=np.float64))
-    except (TypeError, ValueError):
-        raise TorchFEMError(f"{name}: expected numbers, got {spec!r}") from None
-
-
-def load_problem(path, **overrides) -> Problem:
-    """Build a :class:`Problem` from a TOML file (format in ``docs/material.md``).
-
-    Load cases without ``targets`` get them from a forward solve with ``[ground_truth] E``.
-    Keyword ``overrides`` replace problem fields (e.g. ``mu=``).
-    """
-    from torchfem.io import read_mesh
-
-    path = Path(path)
-    if not path.exists():
-        raise FileNotFoundError(f"no such problem file: {path}")
-    try:
-        cfg = tomllib.loads(path.read_text(encoding="utf-8"))
-    except tomllib.TOMLDecodeError as exc:
-        raise TorchFEMError(f"cannot parse {path}: {exc}") from None
-    base = path.parent
-    return problem_from_dict(cfg, base=base, read_mesh=read_mesh, **overrides)
-
-
-def problem_from_dict(cfg: dict, *, base=Path("."), read_mesh=None, **overrides) -> Problem:
-    """Build a :class:`Problem` from the parsed TOML tables (see :func:`load_problem`)."""
-    base = Path(base)
-    mspec = cfg.get("mesh")
-    if not isinstance(mspec, dict) or not ({"file", "grid"} & set(mspec)):
-        raise TorchFEMError("[mesh] needs file = 'path' (meshio) or grid = {shape = [nx, ny, nz]}")
-    grid = None
-    if "file" in mspec:
-        if read_mesh is None:
-            from torchfem.io import read_mesh
-        mesh = read_mesh(base / mspec["file"])
-    else:
-        g = mspec["grid"]
-        shape = g.get("shape")
-        if shape is None or len(shape) != 3:
-            raise TorchFEMError(f"[mesh] grid.shape must be 3 cell counts, got {shape!r}")
-        mesh = grid = Grid(shape, g.get("cell_size", 1.0), g.get("origin"))
-    mat = cfg.get("material", {})
-    reg = cfg.get("regularization", {})
-    fixed_spec = cfg.get("fixed", {}).get("vertices", cfg.get("fixed", {}))
-    fixed = _vertices(mesh, fixed_spec, "fixed") if fixed_spec not in ({}, None) else None
-    if fixed is None or len(fixed) == 0:
+    _check_vertices(f"{where}: force_vertices", lc.force_vertices, n_nodes)
+    if lc.forces.shape != (len(lc.force_vertices), 3):
         raise TorchFEMError(
-            "no fixed vertices: the structure would float freely; give [fixed] vertices"
+            f"{where}: forces must have shape ({len(lc.force_vertices)}, 3), "
+            f"got {tuple(lc.forces.shape)}"
         )
-    cases = []
-    for k, lc in enumerate(cfg.get("load_cases", [])):
-        where = f"load_cases[{k}]"
-        fv = _vertices(mesh, lc.get("force_vertices", []), f"{where}.force_vertices")
-        if "forces" in lc:
-            f = _array(lc["forces"], base, f"{where}.forces").reshape(-1, 3)
-        elif "force" in lc:
-            f = _array(lc["force"], base, f"{where}.force").reshape(1, 3).expand(len(fv), 3)
-        else:
-            f = torch.zeros(len(fv), 3)
-        tv = _vertices(mesh, lc.get("target_vertices", []), f"{where}.target_vertices")
-        t = (
-            _array(lc["targets"], base, f"{where}.targets").reshape(-1, 3)
-            if "targets" in lc
-            else None
+    if not bool(torch.isfinite(lc.forces).all()):
+        raise TorchFEMError(f"{where}: forces contain NaN or inf")
+    if lc.targets is not None and lc.targets.shape != (len(lc.target_vertices), 3):
+        raise TorchFEMError(
+            f"{where}: targets must have shape ({len(lc.target_vertices)}, 3), "
+            f"got {tuple(lc.targets.shape)}"
         )
-        cases.append(LoadCase(fv, f.clone(), tv, t))
-    E_true = None
-    if "ground_truth" in cfg and "E" in cfg["ground_truth"]:
-        E_true = _array(cfg["ground_truth"]["E"], base, "ground_truth.E").reshape(-1)
-    fields = dict(
-        mesh=mesh,
-        fixed=fixed,
-        load_cases=tuple(cases),
-        nu=float(mat.get("nu", 0.3)),
-        E_min=float(mat.get("E_min", 1e5)),
-        E_max=float(mat.get("E_max", 1e8)),
-        E_ref=mat.get("E_ref"),
-        E_init=mat.get("E_init"),
-        regularization=str(reg.get("type", "l0")).lower(),
-        mu=float(reg.get("mu", Problem.mu)),
-        r_p=float(reg.get("r_p", Problem.r_p)),
-        weights=str(reg.get("weights", Problem.weights)).lower(),
-        E_true=E_true,
-        grid=grid,
-        grid_cells=None if grid is None else torch.arange(mesh.n_cells),
-        name=str(cfg.get("name", "material")),
-        length_unit=str(mspec.get("unit", "model")),
-    )
-    fields.update(overrides)
-    problem = Problem(**fields)
-    if any(lc.targets is None for lc in problem.load_cases):
-        if problem.E_true is None:
-            raise TorchFEMError(
-                "load cases without targets need [ground_truth] E to synthesize them"
-            )
-        problem = problem.with_synthetic_targets()
-    return problem
+    if lc.targets is not None and not torch.isfinite(lc.targets).all():
+        raise TorchFEMError(f"{where}: targets contain NaN or inf")

@@ -85,6 +85,8 @@ FIGURE_MODULI = (3e7, 1e7, 5e7)  # Pa, top to bottom (the paper's Fig. 3)
 # below 18 cells some heights voxelize into separate pieces (8, 10, 12–14, 16, 17); from 18 to
 # 120 every height gives one face-connected figure
 MIN_FIGURE_HEIGHT = 18
+# 160 cells: about 95k hexahedra and 300k unknowns, already hours of ADMM on one machine
+MAX_FIGURE_HEIGHT = 160
 
 
 def figure_mask(height: int) -> np.ndarray:
@@ -117,6 +119,12 @@ def figure_problem(
     materials by height: 3e7 Pa (head and shoulders), 1e7 Pa (trunk), 5e7 Pa (legs). Clamped at
     the feet; a 5 N push backwards (+y) on the forehead's front vertices, which are observed;
     ``extra_sets`` adds 1 → the front vertices at chest height, 2 → and at knee height."""
+    if extra_sets not in (0, 1, 2):
+        raise TorchFEMError(f"extra_sets must be 0, 1 or 2, got {extra_sets}")
+    if not 0 < height <= MAX_FIGURE_HEIGHT:
+        raise TorchFEMError(
+            f"figure height must be {MIN_FIGURE_HEIGHT}..{MAX_FIGURE_HEIGHT} cells, got {height}"
+        )
     mask = figure_mask(height)
     _, pieces = ndimage.label(mask)  # face-connected parts of the voxelized figure
     if pieces != 1:
@@ -171,3 +179,20 @@ def figure_problem(
         length_unit="m",
     )
     return problem.with_synthetic_targets(E_true)
+
+
+BUILTINS = ("bar", "figure")
+
+
+def builtin(name: str, *, extra_sets: int | None = None, height: int | None = None) -> Problem:
+    """A built-in problem by name: ``"bar"`` (:func:`bar_problem`) or ``"figure"``
+    (:func:`figure_problem`, ``height`` cells high, default 80); ``extra_sets`` observed vertex
+    sets without force (0, 1 or 2)."""
+    extra = 0 if extra_sets is None else extra_sets
+    if name == "bar":
+        if height is not None:
+            raise TorchFEMError("height applies to the figure problem, not to the bar")
+        return bar_problem(extra)
+    if name == "figure":
+        return figure_problem(80 if height is None else height, extra_sets=extra)
+    raise TorchFEMError(f"unknown problem {name!r}; built-in problems: {', '.join(BUILTINS)}")

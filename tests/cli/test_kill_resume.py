@@ -27,6 +27,8 @@ CASES = {
         ["compliance", "--problem", "mbb", "--nelx", "30", "--nely", "10", "--max-iter", "12"],
         3,
     ),
+    # the paper's bar with one extra vertex set, L0 by ADMM (converges in 5-6 iterations)
+    "material": (["material", "--problem", "bar", "--extra-sets", "1", "--no-vtu"], 2),
 }
 
 ENV = {**os.environ, "OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
@@ -80,6 +82,8 @@ def test_sigkill_then_resume_equals_straight_run(tmp_path, name):
         np.load(out / "result.npz") as a,
         np.load(tmp_path / "straight" / "result.npz") as b,
     ):
-        np.testing.assert_array_equal(a["density"], b["density"])
+        assert sorted(a.files) == sorted(b.files)
+        for key in a.files:  # the design's own fields too (material: the moduli, not density)
+            np.testing.assert_array_equal(a[key], b[key], err_msg=key)
     straight_meta = json.loads((tmp_path / "straight" / "result.json").read_text())
     assert meta["history"] == straight_meta["history"]

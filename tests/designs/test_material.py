@@ -30,13 +30,11 @@ from designs.material import (
     quantize,
     regions,
     run,
-    write_result,
 )
 from torchfem import Grid, Mesh
 from torchfem.errors import TorchFEMError
 
 ROOT = Path(__file__).resolve().parents[2]
-PAPER_EPS_U = {0: 0.0248, 1: 0.0061, 2: 0.0053}  # Li & Zheng 2022, Table 1 (bar)
 
 
 def tiny_problem(**kw) -> Problem:
@@ -251,12 +249,12 @@ def test_factor_reuse_in_admm_keeps_the_result():
 def test_projected_gradient_norm_closed_form():
     from scipy.optimize import Bounds
 
-    from designs.material.optimize import _projected_norm
+    from designs.material.admm import projected_norm
 
     b = Bounds(np.zeros(3), np.ones(3))
     # interior: the gradient itself; at a bound with the gradient pushing out: 0
-    assert _projected_norm(np.array([0.5, 0.0, 1.0]), np.array([0.2, 0.3, -0.4]), b) == 0.2
-    assert _projected_norm(np.array([0.5, 0.0, 1.0]), np.array([0.0, -0.3, 0.0]), b) == 0.3
+    assert projected_norm(np.array([0.5, 0.0, 1.0]), np.array([0.2, 0.3, -0.4]), b) == 0.2
+    assert projected_norm(np.array([0.5, 0.0, 1.0]), np.array([0.0, -0.3, 0.0]), b) == 0.3
 
 
 # ---------------------------------------------------------------------------- ADMM pieces
@@ -337,21 +335,66 @@ def test_bar_geometry_and_ground_truth():
     assert float(E[-1]) == pytest.approx(0.5e7 + 1.5e7 / 32)
 
 
+# What the bar runs reach, and the bounds the tests hold (Li & Zheng's Table 1 has ε_u 2.48 %,
+# 0.61 %, 0.53 %). ADMM's hard threshold amplifies round-off (summation order, a 1e-13 relative
+# change of the targets) into other region splits, so each bound is about 1.3-2x the largest of
+# six such perturbed runs (min-max of the six in the comments, docs/material.md).
+#: extra sets -> (ε_u, median |E − Ē|/Ē) bounds for Settings(max_iterations=10,
+#: inner_iterations=10, refit_iterations=60)
+REDUCED_BOUNDS = {
+    0: (3e-4, 0.35),  # ε_u 2.2e-5 - 1.7e-4, median 0.25 - 0.30
+    1: (1.2e-3, 0.30),  # 3.6e-4 - 8.0e-4, 0.16 - 0.23
+    2: (2.5e-3, 0.25),  # 1.2e-3 - 1.6e-3, 0.19 - 0.19
+}
+#: extra sets -> (ε_u, median, max error over the 448 cells off the last four cross-sections,
+#: regions) bounds for Settings() (the defaults, converged)
+FULL_BOUNDS = {
+    0: (5e-5, 0.25, None, 22),  # ε_u 2.4e-5 - 2.9e-5, median 0.21 - 0.21, 16 - 18 regions
+    1: (6e-4, 0.09, 0.27, 23),  # 3.2e-4 - 3.7e-4, 0.057 - 0.070, 0.20 - 0.22, 17 - 19
+    2: (4e-3, 0.06, 0.26, 24),  # 7.5e-4 - 3.0e-3, 0.028 - 0.043, 0.17 - 0.21, 18 - 20
+}
+
+
+def _independent_eps_u(result) -> float:
+    """ε_u of the result's moduli through the core's torch path (SuperLU), not the direct path
+    the optimizer used."""
+    ref = Fidelity(result.problem, backend="splu")
+    u = ref.displacements(result.E / result.problem.e_ref)
+    return max(displacement_errors(ref.observed(u), ref.targets))
+
+
 @pytest.mark.parametrize("extra", [0, 1, 2])
-def test_bar_reaches_paper_eps_u_with_reduced_iterations(extra):
+def test_bar_with_reduced_iterations(extra):
     r = run(
-        bar_problem(extra), Settings(max_iterations=10, inner_iterations=10, refit_iterations=60)
+        bar_problem(extra),
+        Settings(max_iterations=10, inner_iterations=10, refit_iterations=60, progress=False),
     )
-    assert r.eps_u_max <= PAPER_EPS_U[extra]
-    assert r.eps_E is not None and np.isfinite(r.eps_E)
+    eps_u, median = REDUCED_BOUNDS[extra]
+    assert r.eps_u_max <= eps_u
+    assert _independent_eps_u(r) == pytest.approx(r.eps_u_max, rel=1e-6)
+    rel = ((r.E - r.problem.E_true).abs() / r.problem.E_true).numpy()
+    assert np.median(rel) <= median
+    assert r.eps_E == pytest.approx(rel.max(), rel=1e-12)
+    assert r.iterations == 10 and not r.converged
 
 
 @pytest.mark.slow
 @pytest.mark.parametrize("extra", [0, 1, 2])
 def test_bar_full_settings(extra):
-    r = run(bar_problem(extra))
-    assert r.eps_u_max <= PAPER_EPS_U[extra]
-    assert r.n_regions < 512
+    r = run(bar_problem(extra), Settings(progress=False))
+    eps_u, median, observed, n_regions = FULL_BOUNDS[extra]
+    assert r.converged and r.iterations <= 12
+    assert r.eps_u_max <= eps_u
+    assert _independent_eps_u(r) == pytest.approx(r.eps_u_max, rel=1e-6)
+    rel = ((r.E - r.problem.E_true).abs() / r.problem.E_true).numpy()
+    assert np.median(rel) <= median
+    if observed is not None:  # the cells the extra sets observe, at the paper's ε_E level
+        assert rel[: 28 * 16].max() <= observed
+    assert r.n_regions <= n_regions
+    # the refit makes E piecewise constant: one value per region
+    labels = r.quantization.labels
+    E = r.E.numpy()
+    assert all(np.ptp(E[labels == k]) <= 1e-12 * E.max() for k in range(r.n_regions))
 
 
 def test_l0_gives_fewer_regions_than_l2_on_three_materials():
@@ -359,8 +402,10 @@ def test_l0_gives_fewer_regions_than_l2_on_three_materials():
     p2 = figure_problem(20, regularization="l2", mu=1e-6, weights="sum")
     r0 = run(p0, Settings(max_iterations=8, inner_iterations=10, refit_iterations=30))
     r2 = run(p2, Settings(l2_iterations=80))
-    assert r0.n_regions < r2.n_regions
-    assert r0.eps_u_max < 0.05
+    # reached: L0 2 regions (2 values), L2 75 regions (38 values); ε_u 0.11 % and 0.10 %
+    assert r0.n_regions <= 4 and r0.quantization.n_values <= 4
+    assert r2.n_regions >= 40 and r2.quantization.n_values >= 20
+    assert r0.eps_u_max < 3e-3 and r2.eps_u_max < 3e-3
 
 
 def test_mean_weights_are_the_summed_weights_times_observed_over_pairs():
@@ -378,12 +423,12 @@ def test_mean_weights_are_the_summed_weights_times_observed_over_pairs():
     assert mean.summary()["mu_sum"] == pytest.approx(3e-6 * scale)
     assert mean.summary()["r_p_sum"] == pytest.approx(2e-4 * scale)
     np.testing.assert_allclose(mean.E.numpy(), summed.E.numpy(), rtol=1e-12)
-    with pytest.raises(TorchFEMError, match="weights must be one of"):
+    with pytest.raises(TorchFEMError, match="weights = 'total': Input should be 'mean' or 'sum'"):
         bar_problem(0, weights="total")
 
 
 def test_merge_small_regions_joins_the_closest_neighbour():
-    from designs.material.optimize import merge_small_regions
+    from designs.material.admm import merge_small_regions
 
     # a chain of 7 cells and a separate cell 7: regions {0,1,2}, {3}, {4,5,6}, {7}
     pairs = np.array([[0, 1], [1, 2], [2, 3], [3, 4], [4, 5], [5, 6]])
@@ -459,41 +504,40 @@ def _cli(*args):
 
 
 def test_cli_bar_json_and_result_directory(tmp_path):
+    """The CLI run equals the same run in this process (same numbers in the report and in
+    result.npz), its snapped ε_u is that of an independent solve with the snapped moduli, and
+    material.vtu holds the moduli and displacements of result.npz."""
+    import meshio
+
     from fabrication import read_result
 
     out = tmp_path / "bar"
-    proc = _cli(
-        "--problem",
-        "bar",
-        "--max-iterations",
-        "2",
-        "--inner-iterations",
-        "5",
-        "--out",
-        str(out),
-        "--json",
-        "--palette",
-        "5e6",
-        "2e7",
-        "6e7",
-    )
+    args = ["--max-iterations", "2", "--inner-iterations", "5", "--palette", "5e6,2e7,6e7"]
+    proc = _cli("--problem", "bar", *args, "--out", str(out), "--json", "--no-progress")
     assert proc.returncode == 0, proc.stderr
     report = json.loads(proc.stdout)
-    assert {
-        "eps_u",
-        "eps_E",
-        "n_regions",
-        "iterations",
-        "time_s",
-        "factorizations",
-        "cg_iterations",
-    } <= set(report)
+    settings = Settings(max_iterations=2, inner_iterations=5, palette=(5e6, 2e7, 6e7))
+    here = run(bar_problem(), settings.replace(progress=False))
+    for key in ("eps_u", "eps_E", "n_regions", "n_values", "iterations", "evaluations"):
+        assert report[key] == pytest.approx(here.summary()[key], rel=1e-9), key
+    assert report["factorizations"] > 0 and report["cg_iterations"] == 0  # 2.4k dofs: no reuse
     data = read_result(out)
     assert data.design == "material" and data.grid_shape == (32, 4, 4)
-    assert data.arrays["youngs_modulus"].shape == (512,)
+    E = data.arrays["youngs_modulus"]
+    np.testing.assert_allclose(E, here.E.numpy(), rtol=1e-9)
     assert data.anchors[0].all() and data.anchors[-1].all() and not data.anchors[10].any()
-    assert (out / "material.vtu").exists()
-    assert report["eps_u_snapped"] >= 0
+    # the snapped design, solved again through the core's torch path (SuperLU)
+    snapped = data.arrays["youngs_modulus_snapped"]
+    assert set(np.unique(snapped)) <= {5e6, 2e7, 6e7}
+    ref = Fidelity(bar_problem(), backend="splu")
+    u = ref.displacements(torch.as_tensor(snapped) / 1e7)
+    assert report["eps_u_snapped"] == pytest.approx(
+        max(displacement_errors(ref.observed(u), ref.targets)), rel=1e-8
+    )
+    vtu = meshio.read(out / "material.vtu")
+    np.testing.assert_allclose(vtu.cell_data["E"][0], E, rtol=1e-12)
+    np.testing.assert_allclose(vtu.point_data["u_0"], data.arrays["displacement"][0], rtol=1e-12)
+    assert report["files"]["material.vtu"] == str(out / "material.vtu")
 
 
 @pytest.mark.parametrize(
@@ -536,15 +580,20 @@ def test_cli_rejects_non_hex_mesh(tmp_path, capsys):
 
 
 def test_region_stls(tmp_path):
+    """One closed STL per region, each enclosing exactly its cells (unit cubes here)."""
     import trimesh
 
     p = tiny_problem()
-    r = run(p, Settings(max_iterations=2, inner_iterations=5))
-    paths = write_result(tmp_path / "r", r, stl=True)
-    stls = sorted(paths.glob("region_*.stl"))
+    settings = Settings(max_iterations=2, inner_iterations=5, stl=True, progress=False)
+    r = run(p, settings, out=tmp_path / "r")
+    stls = sorted((tmp_path / "r").glob("region_*.stl"))
     assert len(stls) == r.n_regions
-    vol = sum(trimesh.load(s).volume for s in stls)
-    assert vol == pytest.approx(3.0, rel=1e-6)  # three unit cubes (length unit "model")
+    counts = np.bincount(r.quantization.labels)
+    for k in range(r.n_regions):
+        part = trimesh.load(tmp_path / "r" / f"region_{k}.stl")
+        assert part.is_watertight
+        assert part.volume == pytest.approx(counts[k], rel=1e-9)  # length unit "model"
+    assert {f"region_{k}.stl" for k in range(r.n_regions)} <= set(r.files)
 
 
 def test_mesh_from_file_roundtrip(tmp_path):
@@ -561,11 +610,13 @@ def test_mesh_from_file_roundtrip(tmp_path):
     (tmp_path / "f.toml").write_text(text)
     p = load_problem(tmp_path / "f.toml")
     assert p.grid is None and p.mesh.n_cells == 3
-    r = run(p, Settings(max_iterations=2, inner_iterations=5))
+    r = run(p, Settings(max_iterations=2, inner_iterations=5, progress=False), out=tmp_path / "res")
     from fabrication import read_result
 
-    data = read_result(write_result(tmp_path / "res", r))
+    data = read_result(tmp_path / "res")
     assert data.grid_shape == (1, 1, 1) and data.cells.shape == (3, 8)
+    np.testing.assert_array_equal(data.cells, p.mesh.cells.numpy())
+    np.testing.assert_array_equal(data.arrays["youngs_modulus"], r.E.numpy())
 
 
 def test_example_runs_small(tmp_path):
@@ -594,3 +645,150 @@ def test_figure_problem_rejects_heights_that_fall_apart():
     with pytest.raises(TorchFEMError, match="empty"):
         figure_problem(8)
     assert figure_problem(18).mesh.n_cells > 0
+
+
+# ---------------------------------------------------------------------------- the contract
+@pytest.mark.parametrize(
+    "edit, message",
+    [
+        ('mu = "big"', "regularization.mu = 'big': Input should be a valid number"),
+        ("mu = nan", "regularization.mu = nan: Input should be a finite number"),
+        ("nu = 0.5", "material.nu = 0.5: Input should be less than 0.5"),
+        ("E_mx = 1.0", "unknown key 'material.E_mx'; valid keys: nu, E_min, E_max, E_ref, E_init"),
+        ('type = "l1"', "regularization.type = 'l1': Input should be 'l0' or 'l2'"),
+        ("force = [0.0, -1.0]", "load_cases[0].force = [0.0, -1.0]: List should have at least 3"),
+    ],
+)
+def test_toml_keys_are_checked_by_the_validation_layer(tmp_path, edit, message):
+    """Every key of the problem file is checked for type and range, and an unknown key names the
+    valid ones; the message starts with the file."""
+    text = TOML.format(force_vertices="{ box = [[4, 0, 0], [4, 1, 1]] }")
+    key = edit.split(" = ")[0]
+    lines = text.splitlines()
+    hits = [i for i, line in enumerate(lines) if line.startswith(key + " =")]
+    if hits:
+        lines[hits[0]] = edit
+    else:  # a key the file does not have: add it to [material]
+        lines.insert(lines.index("[material]") + 1, edit)
+    path = tmp_path / "bad.toml"
+    path.write_text("\n".join(lines))
+    with pytest.raises(TorchFEMError) as info:
+        load_problem(path)
+    assert str(info.value).startswith(f"{path}: ")
+    assert message in str(info.value)
+
+
+def test_problem_and_settings_fields_are_typed():
+    with pytest.raises(TorchFEMError, match="mu = -1.0: Input should be greater than or equal"):
+        tiny_problem(mu=-1.0)
+    with pytest.raises(TorchFEMError, match="E_ref = 0.0: Input should be greater than 0"):
+        tiny_problem(E_ref=0.0)
+    with pytest.raises(TorchFEMError, match="inner_iterations = 0: Input should be greater"):
+        Settings(inner_iterations=0)
+    with pytest.raises(TorchFEMError, match="palette\\[1\\] = -5.0: Input should be greater"):
+        Settings(palette=(1e6, -5.0))
+    with pytest.raises(TorchFEMError, match="backend = 'fast': choose one of default"):
+        Settings(backend="fast")
+    assert Settings(palette=[1e6, 2e6]).palette == (1e6, 2e6)
+    # replace() checks again; the problem's arrays survive it unchanged
+    p = tiny_problem()
+    q = p.replace(mu=1e-3)
+    assert q.mu == 1e-3 and q.load_cases[0].targets is p.load_cases[0].targets
+    with pytest.raises(TorchFEMError, match="regularization = 'l3'"):
+        p.replace(regularization="l3")
+
+
+def test_builtin_problems():
+    from designs.material import BUILTINS, builtin
+
+    assert BUILTINS == ("bar", "figure")
+    assert builtin("bar", extra_sets=2).name == "bar (+2 extra sets)"
+    assert builtin("figure", height=20).mesh.n_cells == figure_problem(20).mesh.n_cells
+    with pytest.raises(TorchFEMError, match="height applies to the figure"):
+        builtin("bar", height=20)
+    with pytest.raises(TorchFEMError, match="extra_sets must be 0, 1 or 2, got 3"):
+        builtin("figure", height=20, extra_sets=3)
+    with pytest.raises(TorchFEMError, match="figure height must be 18..160 cells, got 100000"):
+        builtin("figure", height=100_000)
+
+
+def test_direct_stiffness_is_the_core_assembly():
+    """The direct path's K(x) (upper triangle, from the core's scale map) equals the core's
+    assembly Σ_e x_e K_e on every free dof, on a Grid and on a mesh with distinct cells."""
+    pytest.importorskip("pypardiso")
+    from designs.material.direct import StiffnessMap
+
+    for mesh in (Grid((3, 2, 2)), Mesh(Grid((3, 2, 2)).nodes ** 1.2, Grid((3, 2, 2)).cells)):
+        p = Problem(
+            mesh=mesh,
+            fixed=mesh.select_nodes(lambda x: x[:, 0] < 1e-9),
+            load_cases=(LoadCase([5], [[0.0, 0.0, -1.0]], [5], [[0.0, 0.0, -1.0]]),),
+            E_min=0.1,
+            E_max=10.0,
+        )
+        fid = Fidelity(p)
+        x = np.random.default_rng(0).uniform(0.5, 2.0, mesh.n_cells)
+        A = StiffnessMap(fid.model).matrix(x).toarray()
+        K = A + A.T - np.diag(np.diag(A))
+        Ke = fid.model.element_stiffness(torch.as_tensor(x)).numpy()
+        asm = fid.model.assembler
+        ref = asm.pattern.scipy(asm.values(torch.as_tensor(Ke))).toarray()
+        np.testing.assert_allclose(K, ref, rtol=1e-13, atol=1e-13 * np.abs(ref).max())
+        assert np.allclose(np.triu(A), A)  # upper triangle only
+
+
+def _interrupt_at(iteration, problem):
+    """A callback that raises in ``iteration``, before its checkpoint: as if the process died
+    during it."""
+
+    class Stop(Exception):
+        pass
+
+    def callback(it, E, info):
+        assert E.shape == (problem.mesh.n_cells,) and float(E.min()) >= problem.E_min  # Pa
+        if it == iteration:
+            raise Stop
+
+    return callback, Stop
+
+
+def test_l0_resume_continues_bit_for_bit(tmp_path):
+    """An ADMM run stopped in iteration 4 resumes from the checkpoint of iteration 3 and ends
+    with the moduli, history and evaluation count of an uninterrupted run (one factorization
+    more: the first point after the restart is not in the cache)."""
+    p = bar_problem(1)
+    settings = Settings(max_iterations=6, inner_iterations=5, progress=False, vtu=False)
+    straight = run(p, settings, out=tmp_path / "straight")
+    callback, Stop = _interrupt_at(4, p)
+    with pytest.raises(Stop):
+        run(p, settings, out=tmp_path / "killed", callback=callback)
+    resumed = run(p, settings, out=tmp_path / "killed", resume=True)
+    assert resumed.resumed_from == 3 and resumed.iterations == straight.iterations == 6
+    np.testing.assert_array_equal(resumed.E.numpy(), straight.E.numpy())
+    assert resumed.history == straight.history
+    assert resumed.evaluations == straight.evaluations
+    assert resumed.factorizations == straight.factorizations + 1
+    saved = json.loads((tmp_path / "killed" / "result.json").read_text())
+    assert saved["settings"]["resumed_from"] == 3
+    # a larger iteration cap may continue a finished run; other settings may not
+    more = run(p, settings.replace(max_iterations=7), out=tmp_path / "killed", resume=True)
+    assert more.resumed_from == 6 and more.iterations == 7
+    with pytest.raises(TorchFEMError, match="different problem or settings"):
+        run(p, settings.replace(inner_iterations=6), out=tmp_path / "killed", resume=True)
+    with pytest.raises(TorchFEMError, match="no checkpoint to resume"):
+        run(p, settings, out=tmp_path / "empty", resume=True)
+
+
+def test_l2_resume_reaches_the_same_minimizer(tmp_path):
+    """L2 is one L-BFGS-B run; a resumed run restarts it from the saved iterate (its curvature
+    memory is not saved), so it takes its own path, and converges to the same minimizer."""
+    p = tiny_problem(regularization="l2", mu=1e-4)
+    settings = Settings(l2_iterations=200, progress=False, vtu=False, checkpoint_every=1)
+    straight = run(p, settings)
+    assert straight.converged
+    callback, Stop = _interrupt_at(3, p)
+    with pytest.raises(Stop):
+        run(p, settings, out=tmp_path / "k", callback=callback)
+    resumed = run(p, settings, out=tmp_path / "k", resume=True)
+    assert resumed.resumed_from == 2 and resumed.converged
+    np.testing.assert_allclose(resumed.E.numpy(), straight.E.numpy(), rtol=1e-5)

@@ -205,14 +205,8 @@ class PardisoCholesky:
         """A solver for the symmetric matrices on ``pattern`` (a full CSR
         :class:`~torchfem.linalg.SparsePattern`); :meth:`factor` then takes the pattern's
         (nnz,) values and keeps their upper triangle."""
-        row = pattern.row.cpu().numpy()
-        col = pattern.col.cpu().numpy()
-        keep = col >= row
-        indptr = np.concatenate([[0], np.cumsum(np.bincount(row[keep], minlength=pattern.n))])
-        # within a row of a CSR pattern the columns are sorted; sort anyway, stably, to be safe
-        order = np.lexsort((col[keep], row[keep]))
-        slots = np.nonzero(keep)[0][order]
-        self = cls(indptr, col[slots], **options)
+        indptr, indices, slots = pattern.upper_triangle
+        self = cls(indptr, indices, **options)
         self._slots = slots
         self._full_nnz = pattern.nnz
         return self

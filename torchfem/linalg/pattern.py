@@ -52,6 +52,23 @@ class SparsePattern:
         return pos
 
     @cached_property
+    def upper_triangle(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The upper triangle (diagonal included) as numpy CSR ``(indptr, indices, slots)``:
+        ``indptr`` (n + 1,) and ``indices`` (nnz_upper,) with sorted columns per row, and
+        ``slots`` (nnz_upper,) the position of each of its entries among this pattern's values,
+        so that ``values[slots]`` are the upper triangle's values. Symmetric solvers that read
+        one triangle (PARDISO, CHOLMOD) take these."""
+        row = self.row.cpu().numpy()
+        col = self.col.cpu().numpy()
+        keep = col >= row
+        # the columns of a CSR row are sorted; sort anyway (stably) so any valid pattern works
+        order = np.lexsort((col[keep], row[keep]))
+        slots = np.nonzero(keep)[0][order]
+        indptr = np.zeros(self.n + 1, dtype=np.int64)
+        indptr[1:] = np.cumsum(np.bincount(row[keep], minlength=self.n))
+        return indptr, col[slots], slots
+
+    @cached_property
     def _crow_np(self) -> np.ndarray:
         return self.crow.cpu().numpy().astype(np.int32 if self.nnz < 2**31 else np.int64)
 

@@ -1,0 +1,188 @@
+"""``run(problem, settings)``: material design with checkpoints, and the result of the run."""
+
+from __future__ import annotations
+
+import dataclasses
+import sys
+
+import numpy as np
+import torch
+from scipy.optimize import Bounds
+from tqdm.auto import tqdm
+
+from torchfem.errors import TorchFEMError
+
+from ..checkpoint import Checkpoints
+from ..result import output_dir, save
+from .adjacency import face_adjacency
+from .admm import Admm, Difference, refit_regions, run_l2
+from .fidelity import Fidelity
+from .metrics import displacement_errors, modulus_error, quantize
+from .problem import Problem
+from .result import MaterialResult
+from .settings import Settings
+
+_COUNTERS = ("evaluations", "factorizations", "cg_iterations", "cg_solves")
+
+
+def run(
+    problem: Problem,
+    settings: Settings | None = None,
+    *,
+    out=None,
+    resume: bool = False,
+    callback=None,
+    device=None,
+) -> MaterialResult:
+    """Solve the material-design problem with the problem's regularization.
+
+    Parameters
+    ----------
+    problem : the :class:`~designs.material.Problem` (with targets).
+    settings : optimizer, solver, checkpoint and output :class:`~designs.material.Settings`
+        (defaults when None).
+    out : result directory: checkpoints go there during the run, and ``result.npz``,
+        ``result.json``, ``material.vtu`` (and ``region_<k>.stl``) at the end.
+    resume : continue from ``out/checkpoint.pt`` (same problem and settings; the iteration caps
+        may differ). An L0 run continues bit for bit where the saved one was; an L2 run restarts
+        L-BFGS-B from the saved iterate (its curvature memory is not kept).
+    callback : called as ``callback(iteration, E, info)`` after every ADMM (L2: L-BFGS-B)
+        iteration, with ``E`` (n_cells,) the moduli in Pa and ``info`` that iteration's
+        history entries.
+    device : where to compute (a torch device or its name); off the CPU every evaluation runs
+        through the core's differentiable solve.
+
+    Returns
+    -------
+    MaterialResult
+
+    Examples
+    --------
+    >>> from designs.material import Settings, bar_problem, run
+    >>> result = run(bar_problem(), Settings(max_iterations=2, inner_iterations=3,
+    ...              progress=False))
+    >>> result.iterations, result.eps_u_max < 0.05
+    (2, True)
+    """
+    settings = Settings() if settings is None else settings
+    if not isinstance(problem, Problem):
+        raise TorchFEMError(f"problem must be a designs.material.Problem, got {problem!r}")
+    if device is not None:
+        problem = problem.to(_device(device))
+    out = output_dir(out)
+    ckpt = Checkpoints(
+        out,
+        every=settings.checkpoint_every,
+        resume=resume,
+        identity={"problem": problem.digest(), "settings": settings.identity()},
+    )
+    saved = ckpt.load()
+    fid = Fidelity(problem, backend=settings.backend)
+    pairs = face_adjacency(problem.mesh)
+    D = Difference(pairs, problem.mesh.n_cells)
+    lo, hi = problem.E_min / problem.e_ref, problem.E_max / problem.e_ref
+    bounds = Bounds(np.full(problem.mesh.n_cells, lo), np.full(problem.mesh.n_cells, hi))
+    # the weights of the summed objective (eq. 8) from the problem's (by default mean) weights
+    scale = problem.weight_scale(len(D.i))
+    mu, r_p = problem.mu * scale, problem.r_p * scale
+    before = saved["counters"] if saved is not None else dict.fromkeys(_COUNTERS, 0)
+
+    def counters():
+        return {k: before[k] + getattr(fid, k) for k in _COUNTERS}
+
+    x0 = None
+    if saved is None:
+        x0 = problem.E_init / problem.e_ref if problem.E_init is not None else fid.best_uniform()
+        x0 = np.full(problem.mesh.n_cells, float(np.clip(x0, lo, hi)))
+    l2 = problem.regularization == "l2"
+    cap = settings.l2_iterations if l2 else settings.max_iterations
+    bar = tqdm(
+        total=cap,
+        initial=ckpt.resumed_from or 0,
+        disable=not settings.progress,
+        file=sys.stderr,
+        desc=problem.name,
+        leave=False,
+    )
+
+    def report(it, x, info):
+        bar.update(1)
+        bar.set_postfix(f=f"{info['objective']:.4g}", refresh=False)
+        if callback is not None:
+            E = torch.as_tensor(x * problem.e_ref, dtype=problem.mesh.dtype)
+            callback(it, E.to(problem.mesh.device), info)
+
+    with ckpt.guard():
+        if l2:
+
+            def on_iteration(state):
+                report(state["it"], state["x"], {"objective": state["history"]["objective"][-1]})
+                ckpt.step(state["it"], lambda: {"l2": state, "counters": counters()})
+
+            state = run_l2(fid, D, x0, bounds, mu, settings, saved and saved["l2"], on_iteration)
+            ckpt.step(state["it"], {"l2": state, "counters": counters()}, last=True)
+            x, iterations, converged = state["x"], state["it"], state["converged"]
+            history = {**state["history"], "fidelity": [fid.value_and_grad(x)[0]]}
+        else:
+            admm = Admm(fid, D, x0, bounds, mu, r_p, settings, saved and saved["admm"])
+
+            def snapshot():
+                return {"admm": admm.state_dict(), "counters": counters()}
+
+            while not admm.finished:
+                info = admm.step()
+                report(admm.it, admm.x, info)
+                ckpt.step(admm.it, snapshot, last=admm.finished)
+            x, iterations, converged = admm.x, admm.it, admm.converged
+            history = {k: list(v) for k, v in admm.history.items()}
+            history["fidelity_admm"] = history["fidelity"][-1:]
+            if settings.refit_iterations > 0:
+                x, f_refit, n_merged = refit_regions(fid, D, admm.P, x, bounds, settings)
+                history["fidelity_refit"] = [f_refit]
+                history["regions_merged"] = [n_merged]
+    bar.close()
+    history["mu_sum"], history["r_p_sum"] = [mu], [r_p]
+    result = _result(problem, settings, fid, pairs, x, iterations, converged, history)
+    result = dataclasses.replace(
+        result, time_s=ckpt.elapsed, resumed_from=ckpt.resumed_from, **counters()
+    )
+    if out is None:
+        return result
+    files = save(result, out)
+    return dataclasses.replace(result, path=out, files=files)
+
+
+def _result(problem, settings, fid, pairs, x, iterations, converged, history) -> MaterialResult:
+    """The displacements, errors and quantization of the final x."""
+    mesh = problem.mesh
+    xt = torch.as_tensor(x, dtype=mesh.dtype, device=mesh.device)
+    with torch.no_grad():
+        u = fid.displacements(xt)
+    E = xt * problem.e_ref
+    eps_u = tuple(displacement_errors(fid.observed(u), fid.targets))
+    eps_E = None if problem.E_true is None else modulus_error(E, problem.E_true.to(E))
+    q = quantize(E, pairs, settings.region_tol * problem.e_ref, settings.palette, fid)
+    return MaterialResult(
+        problem=problem,
+        settings=settings,
+        E=E,
+        u=u,
+        eps_u=eps_u,
+        eps_E=eps_E,
+        quantization=q,
+        iterations=int(iterations),
+        evaluations=0,
+        factorizations=0,
+        converged=bool(converged),
+        history=history,
+    )
+
+
+def _device(device) -> torch.device:
+    try:
+        dev = torch.device(device)
+    except (RuntimeError, TypeError, ValueError):
+        raise TorchFEMError(f"device {device!r} is not a torch device (cpu, cuda, …)") from None
+    if dev.type == "cuda" and not torch.cuda.is_available():
+        raise TorchFEMError(f"device {device!r} is not available here; use cpu")
+    return dev

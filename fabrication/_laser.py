@@ -209,7 +209,8 @@ def _apply_kerf(polys: MultiPolygon, kerf_mm: float) -> MultiPolygon:
         narrowest = min(2.0 * shapely.maximum_inscribed_circle(h).length for h in holes)
         raise TorchFEMError(
             f"kerf_mm={kerf_mm:g} closes {len(closed)} of the part's {len(holes)} holes ({size}; "
-            f"the narrowest hole is {narrowest:.4g} mm across): use a kerf below that"
+            f"the narrowest hole is {narrowest:.4g} mm across): use a kerf below that, or drop "
+            "such holes with min_feature_mm"
         )
     grown = as_multipolygon(polys.buffer(half, join_style="mitre"))
     if len(grown.geoms) < len(polys.geoms):

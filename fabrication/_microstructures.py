@@ -210,9 +210,10 @@ def map_cells(
     Candidates of a cell are the tiles within ``tolerance`` of its nearest tile in property
     space. Following Zhu et al. (2017, §7) the cells start from a random candidate
     (``init="nearest"``: the nearest tile) and a greedy pass swaps candidates to lower the number
-    of mismatched boundary voxels. Unlike the paper's one-cell-at-a-time priority list, each sweep moves all
-    cells of one colour of a red-black colouring at once to their best candidate: cells of one
-    colour share no interface, so every move lowers the total exactly and the pass is vectorized.
+    of mismatched boundary voxels. Unlike the paper's one-cell-at-a-time priority list, each
+    sweep moves all cells of one colour of a red-black colouring at once to their best
+    candidate: cells of one colour share no interface, so every move lowers the total exactly and
+    the pass is vectorized.
 
     Parameters
     ----------

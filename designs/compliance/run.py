@@ -18,6 +18,7 @@ from torchfem.errors import TorchFEMError
 from torchfem.optim import GCMMA, MMA, OC
 
 from ..checkpoint import Checkpoints
+from ..domain import DesignDomain
 from ..result import Result, save, write_atomic
 from .model import ComplianceModel
 from .problem import Problem, Settings
@@ -31,29 +32,85 @@ def make_optimizer(problem: Problem, params):
     return cls(params, lower=0.0, upper=1.0, move=problem.move)
 
 
-def _closure(model: ComplianceModel, x, problem: Problem, state: dict, evals: list):
-    """Objective and constraints as the optimizer wants them.
+def _closure(domain: DesignDomain, x, optimizer: str, scale: float, state: dict, evals: list):
+    """Objective and constraints as the optimizer wants them, each divided by the number of
+    mirror copies (the averaged derivatives of Kosaka & Swan 1999, see
+    :mod:`designs.domain`).
 
     OC gets top88's form (compliance; ``Σ x_phys − v_max N``), so its bisection runs on the same
     numbers as the 88-line code. MMA/GCMMA get the scaled form Svanberg recommends: objective
-    ``10 c / c_0`` and constraints ``V / (v_max N) − 1`` and ``1 − V / (v_min N)``.
+    ``scale · c / c_0`` (scale 10) and the domain's volume bounds ``V / v_max − 1`` and
+    ``1 − V / v_min``.
     """
-    n = model.grid.n_cells
+    n, copies = domain.mesh.n_cells, domain.copies
 
     def closure():
-        ev = model.evaluate(x)
+        ev = domain.evaluate(x)
         evals.append({k: v.detach() for k, v in ev.items()})
-        c, vol = ev["compliance"], ev["volume"]
-        if problem.optimizer == "oc":
-            return c, vol - problem.volfrac * n
+        c = ev["compliance"]
+        if optimizer == "oc":
+            return c / copies, (ev["x_phys"].sum() - domain.volfrac * n) / copies
         if state.get("scale") is None:
-            state["scale"] = 10.0 / float(c.detach())
-        g = [vol / (problem.volfrac * n) - 1]
-        if problem.vmin > 0:
-            g.append(1 - vol / (problem.vmin * n))
-        return c * state["scale"], torch.stack(g)
+            state["scale"] = scale / float(c.detach())
+        g = domain.volume_bounds(ev["volume_fraction"])
+        return c * state["scale"] / copies, [gi / copies for gi in g]
 
     return closure
+
+
+def new_history(domain: DesignDomain) -> dict:
+    """The per-iteration lists :func:`minimize` fills."""
+    history = {"compliance": [], "volume_fraction": [], "change": []}
+    if len(domain.external) > 1:
+        history["case_compliance"] = []
+    return history
+
+
+def minimize(
+    domain: DesignDomain,
+    x: torch.Tensor,
+    opt,
+    *,
+    optimizer: str,
+    max_iter: int,
+    tol: float,
+    history: dict,
+    state: dict,
+    it: int = 0,
+    scale: float = 10.0,
+    after=None,
+) -> tuple[int, bool]:
+    """The iterations of the compliance design on any density domain: minimize its compliance
+    under its volume bounds from design ``x`` (n_vars,), updated in place, with ``opt`` (an
+    optimizer of ``x`` named ``optimizer``: ``"oc"``, ``"mma"``, ``"gcmma"``).
+
+    Stops after ``max_iter`` iterations in all (counting from ``it``) or when the largest
+    density change is <= ``tol`` (and a Heaviside projection has reached its final β).
+    ``history`` (see :func:`new_history`) and ``state`` (the objective scale) carry over a
+    resume; ``scale`` sets the MMA/GCMMA objective ``scale · c / c_0``; ``after(it, ev, change,
+    converged)`` is called after every iteration with the evaluation at the design the step
+    started from. Returns the iteration count and whether it converged.
+    """
+    projection = domain.projection
+    converged = bool(history["change"]) and history["change"][-1] <= tol
+    while it < max_iter and not converged:
+        evals: list = []
+        opt.step(_closure(domain, x, optimizer, scale, state, evals))
+        it += 1
+        ev = evals[0]  # the evaluation at the design the step started from
+        change = opt.last["change"]
+        history["compliance"].append(float(ev["compliance"]))
+        history["volume_fraction"].append(float(ev["volume_fraction"]))
+        history["change"].append(change)
+        if "case_compliance" in history:
+            history["case_compliance"].append(ev["cases"].tolist())
+        beta_moved = projection.update(change) if projection is not None else False
+        converged = change <= tol and not beta_moved
+        if projection is not None:
+            converged = converged and projection.converged
+        if after is not None:
+            after(it, ev, change, converged)
+    return it, converged
 
 
 @dataclass(frozen=True)
@@ -186,9 +243,7 @@ def run(
     model = ComplianceModel(problem, device=resolve_device(device), backend=settings.backend)
     x = model.initial().requires_grad_(True)
     opt = make_optimizer(problem, [x])
-    history = {"compliance": [], "volume_fraction": [], "change": []}
-    if model.n_cases > 1:
-        history["case_compliance"] = []
+    history = new_history(model)
     state: dict = {"scale": None}
     saved = ckpt.load()
     if saved is not None:
@@ -198,9 +253,7 @@ def run(
         history, state = saved["history"], saved["state"]
         if model.projection is not None:
             model.projection.beta = saved["beta"]
-    it = ckpt.resumed_from or 0
-    n = model.grid.n_cells
-    converged = bool(history["change"]) and history["change"][-1] <= problem.tol
+    start = ckpt.resumed_from or 0
 
     def snapshot():
         return {
@@ -213,37 +266,29 @@ def run(
 
     bar = tqdm(
         total=problem.max_iter,
-        initial=it,
+        initial=start,
         disable=not settings.progress,
         file=sys.stderr,
         desc=problem.name,
         leave=False,
     )
-    iter_times = []
+    iter_times, clock = [], [time.perf_counter()]
+
+    def after(it, ev, change, converged):
+        iter_times.append(time.perf_counter() - clock[0])
+        bar.update(1)
+        bar.set_postfix(c=f"{history['compliance'][-1]:.5g}", ch=f"{change:.3f}", refresh=False)
+        if callback is not None:
+            info = {"change": change, "compliance": history["compliance"][-1]}
+            callback(it, ev["x_phys"], info)
+        ckpt.step(it, snapshot, last=converged or it == problem.max_iter)
+        clock[0] = time.perf_counter()
+
     with ckpt.guard(), bar:  # the bar is cleared however the loop ends
-        while it < problem.max_iter and not converged:
-            t0 = time.perf_counter()
-            evals: list = []
-            opt.step(_closure(model, x, problem, state, evals))
-            it += 1
-            ev = evals[0]  # the evaluation at the design the step started from
-            change = opt.last["change"]
-            history["compliance"].append(float(ev["compliance"]))
-            history["volume_fraction"].append(float(ev["volume"]) / n)
-            history["change"].append(change)
-            if "case_compliance" in history:
-                history["case_compliance"].append(ev["cases"].tolist())
-            beta_moved = model.projection.update(change) if model.projection is not None else False
-            converged = change <= problem.tol and not beta_moved
-            if model.projection is not None:
-                converged = converged and model.projection.converged
-            iter_times.append(time.perf_counter() - t0)
-            bar.update(1)
-            bar.set_postfix(c=f"{history['compliance'][-1]:.5g}", ch=f"{change:.3f}", refresh=False)
-            if callback is not None:
-                info = {"change": change, "compliance": history["compliance"][-1]}
-                callback(it, ev["x_phys"], info)
-            ckpt.step(it, snapshot, last=converged or it == problem.max_iter)
+        it, converged = minimize(
+            model, x, opt, optimizer=problem.optimizer, max_iter=problem.max_iter,
+            tol=problem.tol, history=history, state=state, it=start, after=after,
+        )  # fmt: skip
     with torch.no_grad():
         x_phys, _ = model.physical(x)
     shape = tuple(problem.shape)

@@ -148,20 +148,17 @@ def test_a_loop_written_by_hand_takes_the_compliance_design_s_steps():
     fe.add_force(box=([0, 10], [0, 10]), force=[0.0, -1.0])
     domain = DesignDomain(fe, volfrac=0.5, filter="density", rmin=1.5)
     x = domain.initial().requires_grad_(True)
+    c0 = float(domain.compliance(x.detach()))
     opt = MMA([x], lower=0.0, upper=1.0, move=0.2)
     history = []
+
+    def closure():
+        ev = domain.evaluate(x)
+        history.append(float(ev["compliance"].detach()))
+        return 10 * ev["compliance"] / c0, domain.volume_bounds(ev["volume_fraction"])
+
     for _ in range(10):
-        state = {}
-
-        def closure(state=state):
-            ev = domain.evaluate(x)
-            state["c"] = float(ev["compliance"].detach())
-            return 10 * ev["compliance"] / c0, domain.volume_bounds(ev["volume_fraction"])
-
-        if not history:
-            c0 = float(domain.compliance(x.detach()))
         opt.step(closure)
-        history.append(state["c"])
     ours = run(mbb(30, 10, filter="density", optimizer="mma", max_iter=10), QUIET)
     np.testing.assert_allclose(history, ours.history["compliance"], rtol=1e-10)
 

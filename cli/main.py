@@ -83,7 +83,7 @@ def main(argv: list[str] | None = None) -> int:
         return int(args.func(args) or 0)
     except KeyboardInterrupt as exc:
         fail(str(exc) or "interrupted", code=130)
-    except (FileNotFoundError, IsADirectoryError, NotADirectoryError, PermissionError) as exc:
+    except OSError as exc:  # missing, unreadable or unwritable paths, a full disk
         fail(_os_message(exc))
     except ValueError as exc:  # TorchFEMError and the validation layer's messages
         from torchfem.errors import TorchFEMError

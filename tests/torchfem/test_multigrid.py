@@ -41,7 +41,8 @@ def test_matrix_free_multigrid_equals_direct_on_simp_designs(shape):
     u = model.solve(scale, backend="multigrid").u
     assert u.shape == ref.shape == (2, grid.n_nodes, grid.dim)
     err = torch.linalg.vector_norm(u - ref, dim=(1, 2)) / torch.linalg.vector_norm(ref, dim=(1, 2))
-    assert (err < 1e-8).all(), err
+    # measured 1e-15 to 8e-12 over these shapes and seeds 0-2 (docs/performance.md)
+    assert (err < 1e-10).all(), err
     mg = model.grid_multigrid(scale, coarse_size=60)
     assert len(mg.levels) >= 3
 

@@ -89,7 +89,7 @@ class GridTable(Config):
         n = int(np.prod(self.shape, dtype=np.float64))
         if n > MAX_GRID_CELLS:
             raise TorchFEMError(
-                f"grid.shape = {self.shape}: {n} cells, more than the {MAX_GRID_CELLS} that "
+                f"shape = {self.shape}: {n} cells, more than the {MAX_GRID_CELLS} that "
                 "material design can factorize"
             )
 

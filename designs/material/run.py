@@ -79,26 +79,33 @@ def run(
     saved = ckpt.load()
     fid = Fidelity(problem, backend=settings.backend)
     pairs = face_adjacency(problem.mesh)
-    D = Difference(pairs, problem.mesh.n_cells)
-    lo, hi = problem.E_min / problem.e_ref, problem.E_max / problem.e_ref
-    bounds = Bounds(np.full(problem.mesh.n_cells, lo), np.full(problem.mesh.n_cells, hi))
-    # the weights of the summed objective (eq. 8) from the problem's (by default mean) weights
-    scale = problem.weight_scale(len(D.i))
-    mu, r_p = problem.mu * scale, problem.r_p * scale
-    before = saved["counters"] if saved is not None else dict.fromkeys(_COUNTERS, 0)
+    loop = _Loop(problem, settings, fid, Difference(pairs, problem.mesh.n_cells), ckpt, saved)
+    x0 = loop.start() if saved is None else None
+    bar, report = _progress(problem, settings, ckpt.resumed_from or 0, callback)
+    try:
+        with ckpt.guard():
+            optimize = loop.l2 if problem.regularization == "l2" else loop.l0
+            x, iterations, converged, history = optimize(x0, report)
+    finally:
+        bar.close()
+    history["mu_sum"], history["r_p_sum"] = [loop.mu], [loop.r_p]
+    result = _result(problem, settings, fid, pairs, x, iterations, converged, history)
+    result = dataclasses.replace(
+        result, time_s=ckpt.elapsed, resumed_from=ckpt.resumed_from, **loop.counters()
+    )
+    if out is None:
+        return result
+    files = save(result, out)
+    return dataclasses.replace(result, path=out, files=files)
 
-    def counters():
-        return {k: before[k] + getattr(fid, k) for k in _COUNTERS}
 
-    x0 = None
-    if saved is None:
-        x0 = problem.E_init / problem.e_ref if problem.E_init is not None else fid.best_uniform()
-        x0 = np.full(problem.mesh.n_cells, float(np.clip(x0, lo, hi)))
-    l2 = problem.regularization == "l2"
-    cap = settings.l2_iterations if l2 else settings.max_iterations
+def _progress(problem, settings, start: int, callback):
+    """The progress bar and the function that moves it (and calls ``callback``) after each
+    iteration with the scaled moduli ``x``."""
+    cap = settings.l2_iterations if problem.regularization == "l2" else settings.max_iterations
     bar = tqdm(
         total=cap,
-        initial=ckpt.resumed_from or 0,
+        initial=start,
         disable=not settings.progress,
         file=sys.stderr,
         desc=problem.name,
@@ -112,44 +119,70 @@ def run(
             E = torch.as_tensor(x * problem.e_ref, dtype=problem.mesh.dtype)
             callback(it, E.to(problem.mesh.device), info)
 
-    with ckpt.guard():
-        if l2:
+    return bar, report
 
-            def on_iteration(state):
-                report(state["it"], state["x"], {"objective": state["history"]["objective"][-1]})
-                ckpt.step(state["it"], lambda: {"l2": state, "counters": counters()})
 
-            state = run_l2(fid, D, x0, bounds, mu, settings, saved and saved["l2"], on_iteration)
-            ckpt.step(state["it"], {"l2": state, "counters": counters()}, last=True)
-            x, iterations, converged = state["x"], state["it"], state["converged"]
-            history = {**state["history"], "fidelity": [fid.value_and_grad(x)[0]]}
-        else:
-            admm = Admm(fid, D, x0, bounds, mu, r_p, settings, saved and saved["admm"])
+class _Loop:
+    """The optimization of one run: the fidelity, the pair differences, the box and the weights
+    of the summed objective, and the checkpoints (with what they saved, when resuming)."""
 
-            def snapshot():
-                return {"admm": admm.state_dict(), "counters": counters()}
+    def __init__(self, problem, settings, fid, D, ckpt, saved):
+        self.problem, self.settings, self.fid, self.D = problem, settings, fid, D
+        self.ckpt, self.saved = ckpt, saved
+        n = problem.mesh.n_cells
+        self.lo, self.hi = problem.E_min / problem.e_ref, problem.E_max / problem.e_ref
+        self.bounds = Bounds(np.full(n, self.lo), np.full(n, self.hi))
+        # the weights of the summed objective (eq. 8) from the problem's (by default mean) ones
+        scale = problem.weight_scale(len(D.i))
+        self.mu, self.r_p = problem.mu * scale, problem.r_p * scale
+        self._before = saved["counters"] if saved is not None else dict.fromkeys(_COUNTERS, 0)
 
-            while not admm.finished:
-                info = admm.step()
-                report(admm.it, admm.x, info)
-                ckpt.step(admm.it, snapshot, last=admm.finished)
-            x, iterations, converged = admm.x, admm.it, admm.converged
-            history = {k: list(v) for k, v in admm.history.items()}
-            history["fidelity_admm"] = history["fidelity"][-1:]
-            if settings.refit_iterations > 0:
-                x, f_refit, n_merged = refit_regions(fid, D, admm.P, x, bounds, settings)
-                history["fidelity_refit"] = [f_refit]
-                history["regions_merged"] = [n_merged]
-    bar.close()
-    history["mu_sum"], history["r_p_sum"] = [mu], [r_p]
-    result = _result(problem, settings, fid, pairs, x, iterations, converged, history)
-    result = dataclasses.replace(
-        result, time_s=ckpt.elapsed, resumed_from=ckpt.resumed_from, **counters()
-    )
-    if out is None:
-        return result
-    files = save(result, out)
-    return dataclasses.replace(result, path=out, files=files)
+    def counters(self) -> dict:
+        """The solver counters of the run, the saved runs' included."""
+        return {k: self._before[k] + getattr(self.fid, k) for k in _COUNTERS}
+
+    def start(self) -> np.ndarray:
+        """The uniform start: ``E_init``, or the best uniform fit (one solve)."""
+        p = self.problem
+        x0 = p.E_init / p.e_ref if p.E_init is not None else self.fid.best_uniform()
+        return np.full(p.mesh.n_cells, float(np.clip(x0, self.lo, self.hi)))
+
+    def l0(self, x0, report):
+        """ADMM, checkpointed after each iteration, then the region refit."""
+        s, fid, D = self.settings, self.fid, self.D
+        saved = None if self.saved is None else self.saved["admm"]
+        admm = Admm(fid, D, x0, self.bounds, self.mu, self.r_p, s, saved)
+
+        def snapshot():
+            return {"admm": admm.state_dict(), "counters": self.counters()}
+
+        while not admm.finished:
+            info = admm.step()
+            report(admm.it, admm.x, info)
+            self.ckpt.step(admm.it, snapshot, last=admm.finished)
+        x = admm.x
+        history = {k: list(v) for k, v in admm.history.items()}
+        history["fidelity_admm"] = history["fidelity"][-1:]
+        if s.refit_iterations > 0:
+            x, f_refit, n_merged = refit_regions(fid, D, admm.P, x, self.bounds, s)
+            history["fidelity_refit"] = [f_refit]
+            history["regions_merged"] = [n_merged]
+        return x, admm.it, admm.converged, history
+
+    def l2(self, x0, report):
+        """One L-BFGS-B run, checkpointed after each of its iterations."""
+
+        def on_iteration(state):
+            report(state["it"], state["x"], {"objective": state["history"]["objective"][-1]})
+            self.ckpt.step(state["it"], lambda: {"l2": state, "counters": self.counters()})
+
+        saved = None if self.saved is None else self.saved["l2"]
+        args = (self.fid, self.D, x0, self.bounds, self.mu, self.settings, saved)
+        state = run_l2(*args, on_iteration)
+        self.ckpt.step(state["it"], {"l2": state, "counters": self.counters()}, last=True)
+        x = state["x"]
+        history = {**state["history"], "fidelity": [self.fid.value_and_grad(x)[0]]}
+        return x, state["it"], state["converged"], history
 
 
 def _result(problem, settings, fid, pairs, x, iterations, converged, history) -> MaterialResult:

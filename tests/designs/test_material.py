@@ -632,9 +632,29 @@ def test_example_runs_small(tmp_path):
         timeout=600,
     )
     assert proc.returncode == 0, proc.stderr
-    assert "L0: eps_u" in proc.stdout and "mu/r_p = 1:" in proc.stdout
-    assert (tmp_path / "material_l0_vs_l2.png").stat().st_size > 10_000
-    assert (tmp_path / "material_tradeoff.png").exists()
+    import re
+
+    from matplotlib.image import imread
+
+    runs = {
+        name: (float(eps) / 100, int(regions), int(values))
+        for name, eps, regions, values in re.findall(
+            r"(L[02]): eps_u = ([\d.]+)%, .*regions = (\d+), distinct values = (\d+)", proc.stdout
+        )
+    }
+    # reached in the small setting (4 ADMM iterations, 20 cells high): L0 14.5 %, 19 regions,
+    # 18 values; L2 8.2 %, 149 regions, 72 values
+    assert runs["L0"][0] <= 0.2 and runs["L2"][0] <= 0.12
+    assert runs["L0"][1] * 4 < runs["L2"][1] and runs["L0"][2] * 2 < runs["L2"][2]
+    trade = dict(re.findall(r"mu/r_p = ([\d.]+): (\d+) regions", proc.stdout))
+    assert int(trade["1"]) * 2 < int(trade["0.01"])  # a larger ratio ties more neighbours
+    for name, shape in (
+        ("material_l0_vs_l2.png", (550, 1100)),
+        ("material_tradeoff.png", (385, 550)),
+    ):
+        image = imread(tmp_path / name)
+        assert image.shape[:2] == shape  # figsize x dpi 110
+        assert image[..., :3].std() > 0.1  # drawn, not blank
 
 
 def test_figure_problem_rejects_heights_that_fall_apart():

@@ -16,6 +16,7 @@ from .eigen import (
     eigenvalue_clusters,
     eigsh,
 )
+from .memory import MemoryEstimate, available_memory, estimate_memory
 from .multigrid import GridMultigrid  # registers the 'multigrid' backend
 from .pardiso import PardisoCholesky
 from .pattern import SparsePattern
@@ -26,15 +27,18 @@ __all__ = [
     "ClusterGradientError",
     "Eigenpairs",
     "GridMultigrid",
+    "MemoryEstimate",
     "PardisoCholesky",
     "SparsePattern",
     "SolveResult",
     "Solver",
     "SolverDiagnostics",
     "available_backends",
+    "available_memory",
     "cluster_means",
     "eigenvalue_clusters",
     "eigsh",
+    "estimate_memory",
     "factorize",
     "pcg",
     "register_backend",

@@ -74,3 +74,22 @@ def test_an_installed_solver_package_loads(backend, package):
     if importlib.util.find_spec(package) is None:
         pytest.skip(f"{package} is not installed")
     assert backend in available_backends(), backends._load_error(backend)
+
+
+def test_the_mkl_loader_names_the_library_it_could_not_open(monkeypatch, tmp_path):
+    """A PYPARDISO_MKL_RT pointing at a missing file: PARDISO does not load, and both the
+    availability check and a by-name request say which path failed."""
+    from torchfem.linalg import pardiso
+
+    monkeypatch.setenv("PYPARDISO_MKL_RT", str(tmp_path / "libmkl_rt.so.2"))
+    monkeypatch.setattr(pardiso, "_LIB", None)
+    backends._load_error.cache_clear()
+    try:
+        with pytest.raises(TorchFEMError, match=r"MKL PARDISO does not load \(.*libmkl_rt.so.2"):
+            pardiso._mkl()
+        assert "pardiso" not in available_backends()
+        with pytest.raises(TorchFEMError, match="'pardiso' is not available: .*PYPARDISO_MKL_RT"):
+            backends.check_backend("pardiso")
+    finally:
+        monkeypatch.undo()
+        backends._load_error.cache_clear()

@@ -53,23 +53,41 @@ _LIB = None
 _LIB_LOCK = threading.Lock()
 
 
+def _mkl_candidates() -> list[str]:
+    """Where libmkl_rt may be: ``PYPARDISO_MKL_RT`` alone if set (as pypardiso honours it),
+    else the environment's own lib directory (pip's ``mkl`` wheel puts it there), then the
+    linker's search path."""
+    path = os.environ.get("PYPARDISO_MKL_RT")
+    if path:
+        return [path]
+    import glob
+
+    found = sorted(glob.glob(f"{sys.prefix}/lib/libmkl_rt.so*"), key=len)
+    system = find_library("mkl_rt")
+    return found + ([system] if system else [])
+
+
 def _mkl():
-    """The MKL runtime library (the one pypardiso uses), loaded once."""
+    """The MKL runtime library (the one pypardiso uses), loaded once: the first candidate that
+    opens and exports PARDISO. Raises :class:`~torchfem.TorchFEMError` naming what was tried."""
     global _LIB
     with _LIB_LOCK:
         if _LIB is not None:
             return _LIB
-        path = os.environ.get("PYPARDISO_MKL_RT")
-        if not path:
-            import glob
-
-            found = sorted(glob.glob(f"{sys.prefix}/lib/libmkl_rt.so*"), key=len)
-            path = found[0] if found else find_library("mkl_rt")
-        if not path:
+        tried = []
+        for path in _mkl_candidates():
+            try:
+                lib = ctypes.CDLL(path)
+                lib.pardiso, lib.MKL_Set_Num_Threads_Local  # noqa: B018 (the symbols exist)
+                break
+            except (OSError, AttributeError) as exc:
+                tried.append(f"{path}: {exc}")
+        else:
+            where = "; ".join(tried) if tried else "no libmkl_rt in sys.prefix/lib or on the path"
             raise TorchFEMError(
-                "MKL PARDISO not found (libmkl_rt): pip install pypardiso, or set PYPARDISO_MKL_RT"
+                f"MKL PARDISO does not load ({where}): pip install pypardiso, or set "
+                "PYPARDISO_MKL_RT to the path of libmkl_rt"
             )
-        lib = ctypes.CDLL(path)
         i32p = ctypes.POINTER(ctypes.c_int32)
         lib.pardiso.argtypes = [
             ctypes.POINTER(ctypes.c_int64),  # pt (handle, 64 pointers)

@@ -20,6 +20,12 @@ PROBE = textwrap.dedent(
     from torchfem import Elasticity, Grid, Isotropic
 
     def peak():
+        # VmHWM: this process's own high-water mark. ru_maxrss would also carry the parent's
+        # (a large pytest process) across fork and exec.
+        with open("/proc/self/status") as f:
+            for line in f:
+                if line.startswith("VmHWM:"):
+                    return int(line.split()[1]) * 1024
         return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024
 
     shape = tuple(json.loads(sys.argv[1]))
@@ -40,7 +46,7 @@ PROBE = textwrap.dedent(
 
 def measured_peak(shape):
     """Peak resident memory of one solve + gradient above the interpreter's, in a fresh
-    process (``ru_maxrss`` is a high-water mark), and the backend auto chose."""
+    process (the high-water mark VmHWM), and the backend auto chose."""
     out = subprocess.run(
         [sys.executable, "-c", PROBE, json.dumps(list(shape))],
         capture_output=True,

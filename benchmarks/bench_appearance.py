@@ -1,4 +1,5 @@
-"""Benchmark of structure-and-appearance optimization at paper 001's Table 1 sizes.
+"""Benchmark of structure-and-appearance optimization at the Table 1 sizes of Martínez et al.
+2015.
 
 Cases (finest grid, exemplar, the paper's time and iteration count on one i7-4770K thread):
 
@@ -27,7 +28,7 @@ import torch
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from designs.appearance import AppearanceSettings, builtin_problem, make_exemplar, run  # noqa: E402
+from designs.appearance import Settings, builtin, run  # noqa: E402
 
 CASES = {
     # name: (nelx, nely, exemplar, exemplar px, feature px, caps, paper time s, paper iterations)
@@ -37,7 +38,7 @@ CASES = {
 }
 
 
-def _progress(d: dict) -> None:
+def _progress(iteration: int, x, d: dict) -> None:
     print(
         f"level {d['level']} it {d['iteration']}: C/Cmax {d['compliance_ratio']:.3f} "
         f"V {d['volume']:.3f} inner {d['inner']} {d['step_s']:.1f} s",
@@ -48,11 +49,14 @@ def _progress(d: dict) -> None:
 
 def bench(case: str, device=None) -> dict:
     nelx, nely, kind, px, feature, caps, paper_s, paper_it = CASES[case]
-    problem = builtin_problem("bridge", nelx=nelx, nely=nely)
-    exemplar = make_exemplar(kind, size=(px, px), seed=0, feature=feature)
-    settings = AppearanceSettings(alpha=1.2, iterations=caps, copt_iterations=(60, 30, 15))
+    problem = builtin(
+        "bridge", nelx=nelx, nely=nely, exemplar=kind, exemplar_size=px, exemplar_feature=feature
+    )
+    settings = Settings(
+        alpha=1.2, iterations=list(caps), copt_iterations=[60, 30, 15], progress=False
+    )
     t0, cpu0 = time.perf_counter(), time.process_time()
-    res = run(problem, exemplar, settings, device=device, progress=_progress)
+    res = run(problem, settings, device=device, callback=_progress)
     wall, cpu = time.perf_counter() - t0, time.process_time() - cpu0
     t = res.timings
     appearance_phase = wall - t["c_opt_s"] - t["measure_s"]

@@ -168,11 +168,13 @@ class DesignDomain:
         if len(weights) != n_cases:
             raise TorchFEMError(f"case_weights has {len(weights)} entries for {n_cases} load cases")
         self.case_weights = torch.as_tensor(weights, dtype=mesh.dtype, device=mesh.device)
-        # a Grid's cells share one volume (a scalar keeps top88's arithmetic)
-        self.uniform = isinstance(mesh, Grid)
-        self.cell_volume = (
-            math.prod(mesh.cell_size) if self.uniform else mesh.volumes().to(mesh.dtype)
-        )
+        # cells of one volume (every Grid) keep it as a scalar: top88's arithmetic
+        if isinstance(mesh, Grid):
+            self.uniform, self.cell_volume = True, math.prod(mesh.cell_size)
+        else:
+            v = mesh.volumes().to(mesh.dtype)
+            self.uniform = bool((v == v[0]).all())
+            self.cell_volume = float(v[0]) if self.uniform else v
         self.solves = 0
         self._cache = None
 

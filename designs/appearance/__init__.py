@@ -1,100 +1,48 @@
-"""Structure and appearance optimization by exemplar (Martínez et al. 2015, paper 001).
+"""Structure and appearance optimization by exemplar (Martínez et al. 2015).
 
 Minimize an exemplar-based appearance energy under ``C(x) <= α C_opt`` and volume bounds::
 
     from designs import appearance
-    problem = appearance.builtin_problem("bridge", nelx=96, nely=48)
-    result = appearance.run(problem, "cells", appearance.AppearanceSettings(alpha=1.2))
-    appearance.save_result(result, "out/bridge")      # result dir, panel.png, shape.svg/.dxf
+    problem = appearance.builtin("bridge", nelx=96, nely=48, exemplar="sponge")
+    result = appearance.run(problem, appearance.Settings(alpha=1.2), out="out/bridge")
+    # out/bridge: result.npz, result.json, panel.png, shape.svg, shape.dxf
+
+``run`` also takes the interleaved planes of a table (:class:`PlanesProblem`, §5.3). For a
+loop of one's own: :class:`ExemplarIndex`, :func:`random_matches` and :func:`patchmatch` find
+the nearest neighbourhoods, :func:`target_patches` and :func:`appearance_energy` give eq. (2)
+as a torch function of the densities, and :class:`designs.domain.DesignDomain` the compliance
+and volume. The building blocks stay importable from their modules (``energy``, ``matching``,
+``exemplars``, ``levels``, ``loop``).
 """
 
-from .energy import (
-    appearance_energy,
-    appearance_gradient,
-    binary_appearance_energy,
-    exemplar_patches,
-    match_counts,
-    neighbourhood_patches,
-    target_patches,
-)
-from .exemplars import (
-    PROCEDURAL,
-    downsample_exemplar,
-    exemplar_from_image,
-    exemplar_to_image,
-    load_exemplar,
-    make_exemplar,
-    procedural_exemplar,
-)
-from .matching import (
-    ExemplarIndex,
-    exact_matches,
-    occurrence_map,
-    patchmatch,
-    random_matches,
-    upsample_matches,
-)
-from .model import LevelModel, level_shapes
-from .output import panel_png, save_result, to_result
-from .planes import (
-    PlanesModel,
-    PlanesProblem,
-    PlanesResult,
-    planes_energy,
-    planes_png,
-    planes_svg,
-    run_planes,
-)
-from .problem import BUILTIN_PROBLEMS, AppearanceProblem, builtin_problem
-from .solver import (
-    AppearanceResult,
-    AppearanceSettings,
-    Reference,
-    compliance_optimum,
-    compliance_reference,
-    run,
-)
+from .energy import appearance_energy, target_patches
+from .exemplars import PROCEDURAL, make_exemplar
+from .matching import ExemplarIndex, patchmatch, random_matches
+from .planes import PlanesProblem
+from .problem import Load, Problem, Region, Settings, Support
+from .problems import BUILTINS, builtin
+from .results import AppearanceResult, PlanesResult
+from .run import Reference, compliance_reference, run
 
 __all__ = [
-    "PlanesModel",
+    "BUILTINS",
+    "PROCEDURAL",
+    "AppearanceResult",
+    "ExemplarIndex",
+    "Load",
     "PlanesProblem",
     "PlanesResult",
-    "planes_energy",
-    "planes_png",
-    "planes_svg",
-    "run_planes",
-    "BUILTIN_PROBLEMS",
-    "PROCEDURAL",
-    "AppearanceProblem",
-    "AppearanceResult",
-    "AppearanceSettings",
-    "ExemplarIndex",
+    "Problem",
     "Reference",
-    "LevelModel",
+    "Region",
+    "Settings",
+    "Support",
     "appearance_energy",
-    "appearance_gradient",
-    "binary_appearance_energy",
-    "builtin_problem",
-    "compliance_optimum",
+    "builtin",
     "compliance_reference",
-    "downsample_exemplar",
-    "exemplar_from_image",
-    "exemplar_patches",
-    "exact_matches",
-    "exemplar_to_image",
-    "level_shapes",
-    "load_exemplar",
     "make_exemplar",
-    "match_counts",
-    "neighbourhood_patches",
-    "occurrence_map",
-    "panel_png",
     "patchmatch",
-    "procedural_exemplar",
     "random_matches",
     "run",
-    "save_result",
     "target_patches",
-    "to_result",
-    "upsample_matches",
 ]

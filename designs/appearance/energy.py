@@ -1,6 +1,6 @@
-"""The appearance energy of paper 001, eq. (2), and its ε-regularized form.
+"""The appearance energy of Martínez et al. 2015, eq. (2), and its ε-regularized form.
 
-Notation (paper §3.2): the neighbourhood size is ``N = 2δ + 1``; each grid cell ``c`` has a best
+Notation (their §3.2): the neighbourhood size is ``N = 2δ + 1``; each grid cell ``c`` has a best
 matching exemplar coordinate ``m(c)``; ``z_c^e = I[m(c) + (e − c)]`` is the value the
 neighbourhood matched at ``c`` asks of cell ``e``. The energy sums, over every cell ``e`` and
 every cell ``c`` of the grid with ``‖c − e‖∞ ≤ δ``,
@@ -68,8 +68,8 @@ def neighbourhood_patches(field: torch.Tensor, delta: int):
 
 def _windows(field: torch.Tensor, delta: int) -> torch.Tensor:
     """(a·b, N²) zero-padded neighbourhoods: the same values and order as ``F.unfold`` (then
-    transposed), written in one pass from a strided view (3x faster than unfold + transpose
-    at 352x176, N = 15)."""
+    transposed), written in one pass from a strided view instead of unfold's copy and the
+    transpose's second one."""
     N = 2 * delta + 1
     padded = F.pad(field, (delta, delta, delta, delta))
     return padded.unfold(0, N, 1).unfold(1, N, 1).reshape(-1, N * N)
@@ -163,8 +163,7 @@ def match_counts(exemplar_patches_: torch.Tensor, rows: torch.Tensor, shape, del
     dtype = torch.float32 if not exemplar_patches_.is_floating_point() else exemplar_patches_.dtype
     # what fold does (value of cell c at offset o lands on c + o), as N² shifted adds on the
     # padded grid, each of one offset's values gathered for all cells from the offset-major
-    # patches: 3x faster than fold at 352x176 and 1.5x faster again at 640x320 than gathering
-    # whole rows and transposing them (bytes gathered, no im2col buffer)
+    # patches: bytes are gathered, and no (cells, N²) buffer is formed
     by_offset = exemplar_patches_.T.contiguous()  # (N², n_centers)
     padded = torch.zeros((a + 2 * delta, b + 2 * delta), dtype=dtype, device=rows.device)
     z = torch.empty(a * b, dtype=by_offset.dtype, device=rows.device)

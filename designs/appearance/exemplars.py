@@ -1,4 +1,5 @@
-"""Exemplar patterns: binary images that define the desired appearance (paper 001 §3.2).
+"""Exemplar patterns: binary images that define the desired appearance (Martínez et al. 2015,
+§3.2).
 
 An exemplar is a 2D tensor with values 0 (void) and 1 (solid), indexed ``[ix, iy]`` like a grid
 field (x to the right, y up), so that it compares directly with a density field reshaped to

@@ -1,6 +1,7 @@
 """Nearest neighbourhoods by PatchMatch (Barnes et al. 2009), vectorized over all cells.
 
-For a cell ``c`` of the density field and a candidate exemplar centre ``e'``, paper 001 §4 uses
+For a cell ``c`` of the density field and a candidate exemplar centre ``e'``, Martínez et al.
+(2015, §4) use
 
     d(c, e') = Σ_o |x_{c+o} − I[e' + o]|^r  +  λ_occ · O[e'] / N² · |I| / (|x| N²)
 
@@ -53,8 +54,8 @@ class ExemplarIndex:
 
     def __post_init__(self):
         self.patches = exemplar_patches(self.exemplar, self.delta, self.dtype)
-        # the matching's gathers read bytes when the exemplar is binary (identical sums, ~1.5x
-        # faster gathers than float32 rows)
+        # the matching's gathers read bytes when the exemplar is binary: identical sums for a
+        # quarter of the memory traffic of float32 rows
         binary = bool(((self.patches == 0) | (self.patches == 1)).all())
         self.gather_patches = self.patches.to(torch.uint8) if binary else self.patches
         a, b = self.exemplar.shape
@@ -103,8 +104,8 @@ def occurrence_map(index: ExemplarIndex, matches: torch.Tensor) -> torch.Tensor:
     n = index.centers_shape[0] * index.centers_shape[1]
     hist = torch.bincount(index.rows(matches), minlength=n).to(index.dtype)
     # the transposed convolution with an N×N box of ones, as two running sums over the
-    # zero-padded histogram (exact: integer counts far below 2^24; 640x320 cells, 240² exemplar:
-    # 48 ms -> 7 ms with the histogram)
+    # zero-padded histogram (exact: integer counts far below 2^24), O(pixels) instead of
+    # O(pixels · N²)
     N = index.N
     out = F.pad(hist.reshape(index.centers_shape), (N - 1, N - 1, N - 1, N - 1))
     for dim in (0, 1):
@@ -127,8 +128,7 @@ def _costs(W, P, rows, penalty, chunk, cells=None):
     """Data term (plus occurrence penalty) of patch ``rows[i]`` for cell ``cells[i]`` (all
     cells in order when ``cells`` is None), (len(rows),)."""
     out = torch.empty(len(rows), dtype=W.dtype, device=W.device)
-    # chunks bound the (chunk, N²) temporaries; 8192 rows (7 MB) stay in cache: 1.5x faster
-    # PatchMatch at 62k cells than 32768
+    # chunks bound the (chunk, N²) temporaries; the default 8192 rows (7 MB) stay in cache
     for s in range(0, len(rows), chunk):
         r = rows[s : s + chunk]
         w = W[s : s + chunk] if cells is None else W.index_select(0, cells[s : s + chunk])
@@ -136,6 +136,75 @@ def _costs(W, P, rows, penalty, chunk, cells=None):
     if penalty is not None:
         out += penalty[rows]
     return out
+
+
+class _Search:
+    """PatchMatch's state for all cells: each match as 0-based centre coordinates (mx, my), its
+    patch row ``mx·nbw + my`` and its cost; :meth:`attempt` adopts better candidates."""
+
+    def __init__(self, W, P, pen, chunk, index: ExemplarIndex, matches: torch.Tensor):
+        self.W, self.P, self.pen, self.chunk = W, P, pen, chunk
+        d = index.delta
+        self.nax, self.nbw = index.centers_shape
+        self.mx, self.my = matches[:, 0] - d, matches[:, 1] - d
+        self.rows = self.mx * self.nbw + self.my
+        self.cost = _costs(W, P, self.rows, pen, chunk)
+
+    def attempt(self, cx_new, cy_new, allowed) -> None:
+        """Adopt the candidates that lower the cost; only cells whose candidate differs from
+        their match are evaluated (coherent regions propose their own match again)."""
+        W, P, pen, chunk = self.W, self.P, self.pen, self.chunk
+        cand = cx_new * self.nbw + cy_new
+        todo = cand != self.rows if allowed is None else allowed & (cand != self.rows)
+        sel = torch.nonzero(todo).reshape(-1)
+        if len(sel) == 0:
+            return
+        if len(sel) > 0.7 * len(self.rows):  # most differ: all cells, without gathering W's rows
+            c = _costs(W, P, cand, pen, chunk)
+            sel = torch.nonzero(todo & (c < self.cost)).reshape(-1)
+            c = c[sel]
+        else:
+            c = _costs(W, P, cand[sel], pen, chunk, cells=sel)
+            better = c < self.cost[sel]
+            sel, c = sel[better], c[better]
+        self.mx[sel], self.my[sel], self.rows[sel], self.cost[sel] = (
+            cx_new[sel], cy_new[sel], cand[sel], c
+        )  # fmt: skip
+
+    def propagate(self, steps) -> None:
+        """Try ``m(c + s) − s`` for every step, clamped to the exemplar (only the shifted axis
+        can leave it)."""
+        mx, my, nax, nbw = self.mx, self.my, self.nax, self.nbw
+        for dx, dy, has, nb in steps:
+            px = mx[nb] if dx == 0 else torch.clamp(mx[nb] - dx, 0, nax - 1)
+            py = my[nb] if dy == 0 else torch.clamp(my[nb] - dy, 0, nbw - 1)
+            self.attempt(px, py, has)
+
+    def random_search(self, size: int, generator) -> None:
+        """Try ``m(c) + u``, u uniform in a window halving from ``size`` down to one pixel."""
+        radius, n, dev = size, len(self.rows), self.rows.device
+        while radius >= 1:
+            u = torch.randint(-radius, radius + 1, (n, 2), generator=generator, device=dev)
+            self.attempt(
+                torch.clamp(self.mx + u[:, 0], 0, self.nax - 1),
+                torch.clamp(self.my + u[:, 1], 0, self.nbw - 1),
+                None,
+            )
+            radius //= 2
+
+
+def _steps(a: int, b: int, jumps, device) -> list:
+    """Each propagation direction's neighbour table on an (a, b) grid (the same every pass):
+    ``(dx, dy, has_neighbour, neighbour_cell)``."""
+    cells = torch.arange(a * b, device=device)
+    cx, cy = cells // b, cells % b
+    steps = []
+    for s in jumps:
+        for dx, dy in ((s, 0), (-s, 0), (0, s), (0, -s)):
+            nx, ny = cx + dx, cy + dy
+            has = (nx >= 0) & (nx < a) & (ny >= 0) & (ny < b)
+            steps.append((dx, dy, has, torch.where(has, nx * b + ny, cells)))
+    return steps
 
 
 def patchmatch(
@@ -178,58 +247,14 @@ def patchmatch(
     xd = x.detach().clamp(0, 1).to(index.dtype)
     w = (1 - xd) ** r - xd**r
     W = _windows(w, index.delta)  # zero outside the grid: no contribution
-    P = index.gather_patches
     pen = _occurrence_penalty(index, occurrence, a * b, lambda_occ)
-    # matches as 0-based centre coordinates (mx, my) and patch rows mx·nbw + my
-    d, (nax, nbw) = index.delta, index.centers_shape
-    mx, my = matches[:, 0] - d, matches[:, 1] - d
-    rows = mx * nbw + my
-    cost = _costs(W, P, rows, pen, chunk)
-    cells = torch.arange(a * b, device=x.device)
-    cx, cy = cells // b, cells % b
-    # each propagation direction's neighbour table, the same on every pass
-    steps = []
-    for s in jumps:
-        for dx, dy in ((s, 0), (-s, 0), (0, s), (0, -s)):
-            nx, ny = cx + dx, cy + dy
-            has = (nx >= 0) & (nx < a) & (ny >= 0) & (ny < b)
-            steps.append((dx, dy, has, torch.where(has, nx * b + ny, cells)))
-
-    def attempt(cx_new, cy_new, allowed):
-        """Adopt the candidates that lower the cost; only cells whose candidate differs from
-        their match are evaluated (coherent regions propose their own match again)."""
-        nonlocal mx, my, rows, cost
-        cand = cx_new * nbw + cy_new
-        todo = cand != rows if allowed is None else allowed & (cand != rows)
-        sel = torch.nonzero(todo).reshape(-1)
-        if len(sel) == 0:
-            return
-        if len(sel) > 0.7 * len(rows):  # most differ: all cells, without gathering W's rows
-            c = _costs(W, P, cand, pen, chunk)
-            sel = torch.nonzero(todo & (c < cost)).reshape(-1)
-            c = c[sel]
-        else:
-            c = _costs(W, P, cand[sel], pen, chunk, cells=sel)
-            better = c < cost[sel]
-            sel, c = sel[better], c[better]
-        mx[sel], my[sel], rows[sel], cost[sel] = cx_new[sel], cy_new[sel], cand[sel], c
-
-    size = max(index.exemplar.shape)
+    search = _Search(W, index.gather_patches, pen, chunk, index, matches)
+    steps = _steps(a, b, jumps, x.device)
     for _ in range(passes):
-        for dx, dy, has, nb in steps:
-            # m(c + s) − s, clamped to the exemplar (only the shifted axis can leave it)
-            px = mx[nb] if dx == 0 else torch.clamp(mx[nb] - dx, 0, nax - 1)
-            py = my[nb] if dy == 0 else torch.clamp(my[nb] - dy, 0, nbw - 1)
-            attempt(px, py, has)
-        radius = size
-        while radius >= 1:
-            u = torch.randint(-radius, radius + 1, (a * b, 2), generator=generator, device=x.device)
-            attempt(
-                torch.clamp(mx + u[:, 0], 0, nax - 1), torch.clamp(my + u[:, 1], 0, nbw - 1), None
-            )
-            radius //= 2
-    m = torch.stack([mx + d, my + d], dim=1)
-    return m, cost
+        search.propagate(steps)
+        search.random_search(max(index.exemplar.shape), generator)
+    d = index.delta
+    return torch.stack([search.mx + d, search.my + d], dim=1), search.cost
 
 
 def exact_matches(x: torch.Tensor, index: ExemplarIndex, *, r: float = 1.2, chunk: int = 4096):

@@ -1,115 +1,78 @@
-"""Outputs of an appearance run: the result directory (``docs/results.md``), the PNG panel
-(exemplar, C_opt shape, final shape) and laser-cut SVG/DXF through :mod:`fabrication`."""
+"""Pictures of appearance results, as PNG bytes through matplotlib's object API (no backend is
+switched): the 2D panel (exemplar | C_opt shape | result) and the planes' panel (both planks
+of the C_opt shape and of the result, and a 3D voxel view)."""
 
 from __future__ import annotations
 
 import io
-from dataclasses import asdict
-from pathlib import Path
 
-import numpy as np
-
-from ..result import Result, write_atomic
-from .solver import AppearanceResult
-
-__all__ = ["panel_png", "save_result", "to_result"]
+__all__ = ["panel_png", "planes_png"]
 
 
-def to_result(res: AppearanceResult) -> Result:
-    """The run as a generic :class:`designs.result.Result` (design ``"appearance"``)."""
-    settings = asdict(res.settings)
-    summary = res.summary()
-    summary["compliance_ratio"] = res.compliance_ratio
-    summary["c_opt_per_level"] = list(res.c_opt_per_level)
-    return Result(
-        design="appearance",
-        density=res.density.numpy(),
-        cell_size=(1.0, 1.0),
-        origin=(0.0, 0.0),
-        problem=res.problem.to_dict(),
-        settings=settings,
-        summary=summary,
-        history=dict(res.history),
-        timings=dict(res.timings),
-        seed=res.settings.seed,
-        anchors=res.anchors.numpy(),
-        passive_solid=res.passive_solid.numpy(),
-        passive_void=res.passive_void.numpy(),
-        fields={
-            "density_c_opt": res.density_c_opt.numpy(),
-            "matches": res.matches.numpy().astype(np.int64),
-            "exemplar": res.exemplar.numpy(),
-        },
-        field_descriptions={
-            "density_c_opt": "plain SIMP optimum (the C_opt shape), indexed [ix, iy]",
-            "matches": "(nx, ny, 2) exemplar centre pixel [ix, iy] matched by each cell",
-            "exemplar": "binary exemplar (1 solid) at the finest level, indexed [ix, iy]",
-        },
-    )
+def _png(fig, dpi: int) -> bytes:
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png", dpi=dpi)
+    return buf.getvalue()
 
 
-def panel_png(res: AppearanceResult, path=None, *, dpi: int = 120) -> bytes:
-    """A PNG of exemplar | C_opt shape | final shape (solid black), with C / C_opt and the
-    appearance energies in the titles. Written to ``path`` if given; returns the bytes."""
-    import matplotlib
+def _show(ax, img, title: str) -> None:
+    ax.imshow(img.T, origin="lower", cmap="Greys", vmin=0, vmax=1, interpolation="nearest")
+    ax.set_title(title, fontsize=8)
+    ax.set_xticks([])
+    ax.set_yticks([])
 
-    matplotlib.use("Agg")
+
+def panel_png(res, *, dpi: int = 120) -> bytes:
+    """Exemplar | C_opt shape | final shape (solid black), with C / C_opt and the appearance
+    energies in the titles, of an :class:`~designs.appearance.AppearanceResult`."""
     from matplotlib.figure import Figure
 
     nx, ny = res.density.shape
-    ex = res.exemplar.numpy()
+    ex = res.exemplar
     fig = Figure(figsize=(3 + 6 * nx / max(ny, 1) * 0.5, 3.0), layout="constrained")
     axes = fig.subplots(1, 3, width_ratios=[ex.shape[0] / ex.shape[1], nx / ny, nx / ny])
     panels = [
         (ex, "exemplar"),
-        (res.density_c_opt.numpy(), f"C_opt shape\nA = {res.appearance_energy_c_opt:.4g}"),
+        (res.density_c_opt, f"C_opt shape\nA = {res.appearance_energy_c_opt:.4g}"),
         (
-            res.density.numpy(),
+            res.density,
             f"α = {res.settings.alpha:g}: C/C_opt = {res.compliance_ratio:.3f}\n"
             f"A = {res.appearance_energy:.4g}",
         ),
     ]
     for ax, (img, title) in zip(axes, panels, strict=True):
-        ax.imshow(img.T, origin="lower", cmap="Greys", vmin=0, vmax=1, interpolation="nearest")
-        ax.set_title(title, fontsize=8)
-        ax.set_xticks([])
-        ax.set_yticks([])
-    buf = io.BytesIO()
-    fig.savefig(buf, format="png", dpi=dpi)
-    data = buf.getvalue()
-    if path is not None:
-        write_atomic(Path(path), data)
-    return data
+        _show(ax, img, title)
+    return _png(fig, dpi)
 
 
-def save_result(
-    res: AppearanceResult,
-    out,
-    *,
-    png: bool = True,
-    svg: bool = True,
-    dxf: bool = True,
-    cell_size_mm: float = 1.0,
-) -> dict:
-    """Write the result directory ``out`` (result.npz + result.json), ``panel.png`` and the
-    laser-cut ``shape.svg`` / ``shape.dxf`` (paper §6.1: threshold 0.5, anchored components,
-    bilinear ×2, iso-contour 0.5, via :func:`fabrication.cut_paths`).
+def planes_png(res, *, dpi: int = 120) -> bytes:
+    """Both planks' C_opt images, both planks' results (plank A | plank B, the shared column
+    marked), and a 3D voxel view of the result (cells with density > 0.5), of a
+    :class:`~designs.appearance.PlanesResult`."""
+    from matplotlib.figure import Figure
 
-    Returns
-    -------
-    dict of what was written: ``result`` (directory) and, per file, its path and measurements.
-    """
-    out = Path(out)
-    to_result(res).save(out)
-    written = {"result": str(out)}
-    if png:
-        panel_png(res, out / "panel.png")
-        written["panel"] = str(out / "panel.png")
-    if svg or dxf:
-        from fabrication import cut_paths, export
-
-        cut = cut_paths(res.density.numpy(), res.anchors.numpy(), cell_size_mm=cell_size_mm)
-        for flag, name in ((svg, "shape.svg"), (dxf, "shape.dxf")):
-            if flag:
-                written[name] = export(cut, out / name)
-    return written
+    n, h = res.images[0].shape
+    m = n // 2
+    fig = Figure(figsize=(12, 2.6), layout="constrained")
+    gs = fig.add_gridspec(1, 5, width_ratios=[n / h] * 4 + [1.2 * n / h])
+    panels = [
+        (res.images_c_opt[0], f"C_opt, plank A\nΣA = {res.appearance_energy_c_opt:.4g}"),
+        (res.images_c_opt[1], "C_opt, plank B"),
+        (
+            res.images[0],
+            f"α = {res.settings.alpha:g}, plank A\nC/C_opt = {res.compliance_ratio:.3f}",
+        ),
+        (res.images[1], f"plank B\nΣA = {res.appearance_energy:.4g}"),
+    ]
+    for k, (img, title) in enumerate(panels):
+        ax = fig.add_subplot(gs[0, k])
+        _show(ax, img, title)
+        ax.axvline(m - 0.5, color="tab:red", lw=0.6)
+        ax.axvline(m + 0.5, color="tab:red", lw=0.6)
+    ax = fig.add_subplot(gs[0, 4], projection="3d")
+    ax.voxels(res.field3d > 0.5, facecolors="0.55", edgecolor="0.25", linewidth=0.2)
+    ax.set_box_aspect((n, n, h), zoom=1.6)
+    ax.view_init(elev=22, azim=-55)
+    ax.set_axis_off()
+    ax.set_title("3D (ρ > 0.5)", fontsize=8)
+    return _png(fig, dpi)

@@ -1,236 +1,307 @@
-"""Loading scenarios of structure-and-appearance design (paper 001 §3, §5).
+"""The problems and settings of structure-and-appearance design (Martínez et al. 2015).
 
-A problem is resolution independent: supports, loads and passive regions are boxes in unit
+A 2D problem is resolution independent: supports, loads and passive regions are boxes in unit
 coordinates of the design domain (``(0, 0)`` bottom left, ``(1, 1)`` top right), so the same
-description is discretized at every level of the multi-resolution scheme.
+description is discretized on every level of the multi-resolution scheme. The exemplar (a
+procedural pattern or an image file) is part of the problem, so a TOML file and the command line
+carry it. Names shared with the compliance design mean the same there (``volfrac``, ``vmin``,
+``penal``, ``pedersen_mu``, ``E0``, ``E_min``, ``nu``, ``rmin``, ``self_weight``,
+``symmetry``).
 """
 
 from __future__ import annotations
 
-import math
-import tomllib
-from dataclasses import asdict, dataclass, field, replace
+from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Annotated, Literal
+
+from pydantic import Field
 
 from torchfem.errors import TorchFEMError
 
-__all__ = ["AppearanceProblem", "BUILTIN_PROBLEMS", "builtin_problem"]
+from ..config import (
+    Config,
+    Fraction,
+    NonNegativeFloat,
+    NonNegativeInt,
+    PoissonRatio,
+    PositiveFloat,
+    PositiveInt,
+    UnitInterval,
+    load_toml,
+)
+from .exemplars import PROCEDURAL
 
-Box = tuple[tuple[float, float], tuple[float, float]]
+__all__ = ["Load", "Problem", "Region", "Settings", "Support"]
+
+#: A point of the unit square.
+UnitPoint = Annotated[list[UnitInterval], Field(min_length=2, max_length=2)]
+#: A box ``[[x0, y0], [x1, y1]]`` in unit coordinates of the domain.
+UnitBox = Annotated[list[UnitPoint], Field(min_length=2, max_length=2)]
 
 
-def _box(b, what) -> Box:
-    try:
-        (x0, y0), (x1, y1) = b
-        out = ((float(x0), float(y0)), (float(x1), float(y1)))
-    except (TypeError, ValueError):
-        raise TorchFEMError(f"{what}: a box is ((x0, y0), (x1, y1)), got {b!r}") from None
-    if not all(-1e-12 <= v <= 1 + 1e-12 for p in out for v in p) or x1 < x0 or y1 < y0:
-        raise TorchFEMError(f"{what}: box {b!r} must lie in the unit square with x0<=x1, y0<=y1")
-    return out
+def _check_box(box, what: str) -> None:
+    (x0, y0), (x1, y1) = box
+    if x1 < x0 or y1 < y0:
+        raise TorchFEMError(f"{what} box {box} needs x0 <= x1 and y0 <= y1")
+
+
+@dataclass
+class Support(Config):
+    """Fix the nodes in ``box`` along ``dofs`` (``"xy"``, ``"x"`` or ``"y"``); a thin box
+    catches the nodes within half a cell of it on every level."""
+
+    box: UnitBox
+    dofs: Annotated[str, Field(pattern="^(xy|yx|x|y)$")] = "xy"
+
+    def check(self):
+        _check_box(self.box, "a support")
+
+
+@dataclass
+class Load(Config):
+    """A total force ``force`` (fx, fy) shared equally by the nodes in ``box``."""
+
+    box: UnitBox
+    force: Annotated[list[float], Field(min_length=2, max_length=2)]
+
+    def check(self):
+        _check_box(self.box, "a load")
+
+
+@dataclass
+class Region(Config):
+    """The cells that overlap ``box`` (so a thin strip survives on coarse levels), fixed to
+    density ``value`` (1 solid, 0 void; where regions overlap the larger value wins)."""
+
+    box: UnitBox
+    value: UnitInterval = 1.0
+
+    def check(self):
+        _check_box(self.box, "a passive")
+
+
+def _exemplar_path(name: str, base: Path | None) -> str:
+    """A procedural name as is; an image path relative to ``base`` (a TOML file's folder)."""
+    if name in PROCEDURAL or base is None or Path(name).is_absolute():
+        return name
+    return str((base / name).resolve())
+
+
+@dataclass
+class Problem(Config):
+    """A 2D structure-and-appearance problem: minimize the appearance energy of ``exemplar``
+    under ``C <= α C_opt`` and ``vmin <= V <= volfrac`` (Martínez et al. 2015, eq. 1).
+
+    Attributes
+    ----------
+    name : label of the problem.
+    shape : cells of the finest grid along x and y (unit cells).
+    supports : list of :class:`Support` (boxes in unit coordinates).
+    loads : list of :class:`Load` (total forces on boxes).
+    passive : list of :class:`Region`, cells fixed solid (1) or void (0).
+    symmetry : mirror axes: ``"x"`` mirrors about the vertical mid-line, ``"y"`` about the
+        horizontal one (Kosaka & Swan 1999; Martínez et al. 2015 §5.2).
+    self_weight : gravity times density (force per unit area, downwards); with self-weight the
+        stiffness follows Pedersen's law (Martínez et al. 2015 §5.1).
+    volfrac : upper volume bound v_max (fraction of the whole domain).
+    vmin : lower volume bound (a self-weight problem without loads needs vmin > 0).
+    E0 : Young's modulus of the solid.
+    E_min : Young's modulus of void.
+    nu : Poisson's ratio.
+    penal : SIMP penalization p.
+    pedersen_mu : μ of Pedersen's law (self-weight only).
+    rmin : filter radius, in cells of each level.
+    exemplar : the pattern: a procedural name (cells, grid, sponge, web) or an image file.
+    exemplar_size : width and height in pixels of a procedural exemplar.
+    exemplar_feature : feature size in pixels of a procedural exemplar.
+    exemplar_invert : swap solid and void of the exemplar (dark pixels solid for an image).
+    exemplar_seed : seed of a procedural exemplar.
+    """
+
+    name: str = "custom"
+    shape: Annotated[list[PositiveInt], Field(min_length=2, max_length=2)] = field(
+        default_factory=lambda: [160, 80]
+    )
+    supports: list[Support] = field(default_factory=list)
+    loads: list[Load] = field(default_factory=list)
+    passive: list[Region] = field(default_factory=list)
+    symmetry: list[Literal["x", "y"]] = field(default_factory=list)
+    self_weight: NonNegativeFloat = 0.0
+    volfrac: Fraction = 0.35
+    vmin: Annotated[float, Field(ge=0, lt=1)] = 0.0
+    E0: PositiveFloat = 1.0
+    E_min: NonNegativeFloat = 1e-9
+    nu: PoissonRatio = 0.3
+    penal: Annotated[float, Field(ge=1, le=10)] = 3.0
+    pedersen_mu: Annotated[float, Field(gt=0, le=1)] = 0.25
+    rmin: PositiveFloat = 1.5
+    exemplar: Annotated[str, Field(min_length=1)] = "cells"
+    exemplar_size: Annotated[int, Field(ge=4, le=8192)] = 200
+    exemplar_feature: Annotated[float, Field(gt=1)] = 20.0
+    exemplar_invert: bool = False
+    exemplar_seed: NonNegativeInt = 0
+
+    @property
+    def nelx(self) -> int:
+        return self.shape[0]
+
+    @property
+    def nely(self) -> int:
+        return self.shape[1]
+
+    def check(self) -> None:
+        """The rules between fields (each field's own range is in its type)."""
+        if min(self.shape) < 2:
+            raise TorchFEMError(f"shape needs at least 2 cells per axis, got {self.shape}")
+        if not self.supports:
+            raise TorchFEMError(
+                "the problem has no supports: fix at least one region ([[supports]] box = ...)"
+            )
+        if not self.loads and self.self_weight == 0:
+            raise TorchFEMError("the problem has no loads: add loads or a self_weight")
+        if self.vmin >= self.volfrac:
+            raise TorchFEMError(
+                f"vmin ({self.vmin}) must not exceed (nor equal) volfrac ({self.volfrac})"
+            )
+        if self.self_weight > 0 and not self.loads and self.vmin <= 0:
+            raise TorchFEMError(
+                "a self-weight problem without external loads needs vmin > 0 (the empty shape "
+                "is otherwise optimal, Martínez et al. 2015 §5.1)"
+            )
+        if len(set(self.symmetry)) != len(self.symmetry):
+            raise TorchFEMError(f"symmetry lists an axis twice: {self.symmetry}")
+        if self.E_min >= self.E0:
+            raise TorchFEMError(f"need E_min < E0, got {self.E_min}, {self.E0}")
+
+    @classmethod
+    def from_toml(cls, path) -> Problem:
+        """Read a problem from a TOML file (``[[supports]]``, ``[[loads]]``, ``[[passive]]``
+        tables and top-level keys; ``base = "bridge"`` starts from a built-in problem, which
+        ``shape`` resizes; an exemplar image path is relative to the file)."""
+        path = Path(path)
+        data = load_toml(path)
+        if isinstance(data.get("exemplar"), str):
+            data["exemplar"] = _exemplar_path(data["exemplar"], path.parent)
+        base = data.pop("base", None)
+        if base is None:
+            return cls.from_dict(data, source=str(path))
+        from .problems import builtin
+
+        shape = data.pop("shape", None)
+        if shape is not None and not isinstance(shape, list):
+            raise TorchFEMError(f"{str(path)!r}: shape = {shape!r}: Input should be a valid list")
+        sizes = {} if shape is None else dict(zip(("nelx", "nely"), shape, strict=False))
+        try:
+            problem = builtin(base, **sizes)
+        except TorchFEMError as exc:
+            raise TorchFEMError(f"{str(path)!r}: {exc}") from None
+        return cls.from_dict({**problem.to_dict(), **data}, source=str(path))
+
+
+# iteration caps of the paper's three levels, coarsest first (§4), and of the C_opt runs
+PAPER_ITERATIONS = (40, 20, 10)
+PAPER_COPT_ITERATIONS = (100, 50, 25)
+
+
+def _per_level(given, paper, levels):
+    """``given``, or the paper's caps of the coarsest ``levels`` levels (the last repeated)."""
+    if given is not None:
+        return list(given)
+    return [paper[min(k, len(paper) - 1)] for k in range(levels)]
 
 
 @dataclass(frozen=True)
-class AppearanceProblem:
-    """A 2D loading scenario and material budget.
+class Settings(Config):
+    """How a structure-and-appearance problem is solved (defaults: the paper's method).
 
-    Parameters
+    Attributes
     ----------
-    nelx, nely : cells of the finest grid along x and y (unit cell size).
-    supports : ``(box, dofs)`` pairs: nodes in the box are fixed along ``dofs`` (``"xy"``,
-        ``"x"`` or ``"y"``).
-    loads : ``(box, (fx, fy))`` pairs: the total force, shared equally by the box's nodes.
-    passive_solid, passive_void : boxes; the cells they overlap are fixed to 1 / 0.
-    symmetry : ``None`` or ``"x"`` (mirror about the vertical mid-line, Kosaka & Swan 1999).
-    self_weight : gravity times density (force per unit area, downwards); 0 for none. With
-        self-weight the stiffness follows Pedersen's law (μ = ``mu``).
-    vmin, vmax : bounds on the volume fraction of the whole domain.
-    E0, E_min, nu, penal, mu : material and interpolation (SIMP p = 3, E_min = 1e-9).
-    rmin : radius of the sensitivity filter, in cells of each level.
-    name : label for results.
+    alpha : compliance relaxation: C_max = alpha · C_opt (>= 1).
+    delta : neighbourhood half-size δ (N = 2δ + 1 = 15).
+    r : exponent of the appearance energy (> 1).
+    eps : regularization ε of the energy's derivative.
+    lambda_occ : weight of the occurrence term of the matching.
+    levels : resolution levels (grid and exemplar halve per level).
+    iterations : iteration caps per level, coarsest first (default 40, 20, 10).
+    tol : stop a level when ‖∇A‖ / ‖A‖ < tol.
+    copt_iterations : MMA iteration caps per level of the C_opt runs (default 100, 50, 25).
+    copt_tol : stop a C_opt run when the largest density change is <= copt_tol.
+    match_passes : PatchMatch rounds per iteration.
+    first_match_passes : PatchMatch rounds on a level's first iteration (which also propagates
+        with jumps 8, 4, 2, 1).
+    move : GCMMA move limit.
+    move_copt : MMA move limit of the C_opt runs.
+    max_inner : GCMMA inner-iteration cap.
+    raa_memory : GCMMA starts each step's curvatures at no less than this fraction of the
+        previous step's (Svanberg 2002; 0: from the gradients alone), see torchfem.optim.GCMMA.
+    filter : "none" or "sensitivity" (Sigmund's filter on the compliance gradient in the
+        appearance phase, as the paper; C_opt always filters, except under self-weight).
+    feasibility_iterations : extra iterations at the finest level while C > C_max (1 + 1e-3) or
+        a volume bound is violated by more than 0.1 % (0 disables).
+    margin : GCMMA's constraint is C <= (1 − margin) C_max, so the final design keeps C <= C_max.
+    weighted_sum : None (the constrained form), or λ to minimize A/|A| + λ C/C_opt (eq. 1) under
+        the volume bounds only (the baseline of Fig. 5; alpha is then unused).
+    seed : seed of the random initial matches and of PatchMatch's random search.
+    backend : linear solver (see torchfem.linalg).
+    checkpoint_every : save OUT/checkpoint.pt every this many iterations (0: only when stopped
+        by SIGINT/SIGTERM, and at the end); needs an output directory.
+    progress : show a progress bar on stderr.
+    plot : write panel.png (planes.png for interleaved planes) into the output directory.
+    cut : write the laser-cut outlines (shape.svg and shape.dxf; plank_a/b.svg).
+    cell_size_mm : edge of one cell in the cut files, in mm.
     """
 
-    nelx: int
-    nely: int
-    supports: tuple = ()
-    loads: tuple = ()
-    passive_solid: tuple = ()
-    passive_void: tuple = ()
-    symmetry: str | None = None
-    self_weight: float = 0.0
-    vmin: float = 0.0
-    vmax: float = 0.35
-    E0: float = 1.0
-    E_min: float = 1e-9
-    nu: float = 0.3
-    penal: float = 3.0
-    mu: float = 0.25
-    rmin: float = 1.5
-    name: str = "custom"
-    extra: dict = field(default_factory=dict)
+    alpha: float = 1.2
+    delta: PositiveInt = 7
+    r: float = 1.2
+    eps: PositiveFloat = 1e-4
+    lambda_occ: NonNegativeFloat = 20.0
+    levels: Annotated[int, Field(ge=1, le=8)] = 3
+    iterations: list[NonNegativeInt] | None = None
+    tol: NonNegativeFloat = 1e-3
+    copt_iterations: list[PositiveInt] | None = None
+    copt_tol: NonNegativeFloat = 0.01
+    match_passes: PositiveInt = 1
+    first_match_passes: PositiveInt = 3
+    move: Fraction = 0.3
+    move_copt: Fraction = 0.2
+    max_inner: PositiveInt = 10
+    raa_memory: UnitInterval = 0.0
+    filter: Literal["none", "sensitivity"] = "none"
+    feasibility_iterations: NonNegativeInt = 20
+    margin: Annotated[float, Field(ge=0, lt=0.5)] = 1e-3
+    weighted_sum: NonNegativeFloat | None = None
+    seed: NonNegativeInt = 0
+    backend: str = "auto"
+    checkpoint_every: NonNegativeInt = 10
+    progress: bool = True
+    plot: bool = True
+    cut: bool = True
+    cell_size_mm: PositiveFloat = 1.0
 
-    def __post_init__(self):
-        if int(self.nelx) < 2 or int(self.nely) < 2:
-            raise TorchFEMError(f"nelx and nely must be >= 2, got {self.nelx}, {self.nely}")
-        if not self.supports:
+    @property
+    def caps(self) -> list[int]:
+        """The appearance iteration cap of every level, coarsest first."""
+        return _per_level(self.iterations, PAPER_ITERATIONS, self.levels)
+
+    @property
+    def copt_caps(self) -> list[int]:
+        """The C_opt (MMA) iteration cap of every level, coarsest first."""
+        return _per_level(self.copt_iterations, PAPER_COPT_ITERATIONS, self.levels)
+
+    def check(self) -> None:
+        from torchfem.linalg import available_backends
+
+        if not self.alpha >= 1:
+            raise TorchFEMError(f"alpha must be >= 1 (C_max = alpha * C_opt), got {self.alpha}")
+        if not self.r > 1:
+            raise TorchFEMError(f"r must be > 1 for a differentiable energy, got {self.r}")
+        if len(self.caps) != self.levels or len(self.copt_caps) != self.levels:
             raise TorchFEMError(
-                "the problem has no supports: fix at least one region (supports=[(box, 'xy')])"
+                f"iterations and copt_iterations need {self.levels} counts (one per level), "
+                f"got {self.caps} and {self.copt_caps}"
             )
-        sup = tuple((_box(b, "support"), _dofs(d)) for b, d in self.supports)
-        loads = tuple((_box(b, "load"), _force(f)) for b, f in self.loads)
-        object.__setattr__(self, "supports", sup)
-        object.__setattr__(self, "loads", loads)
-        for key in ("passive_solid", "passive_void"):
-            object.__setattr__(self, key, tuple(_box(b, key) for b in getattr(self, key)))
-        if not loads and self.self_weight == 0:
-            raise TorchFEMError("the problem has no loads: add loads or a self_weight")
-        if self.symmetry not in (None, "x"):
-            raise TorchFEMError(f"symmetry must be None or 'x', got {self.symmetry!r}")
-        if not (0 <= self.vmin <= 1 and 0 < self.vmax <= 1):
-            raise TorchFEMError(
-                f"volume bounds must satisfy 0 <= vmin <= 1 and 0 < vmax <= 1, got "
-                f"vmin={self.vmin}, vmax={self.vmax}"
-            )
-        if self.vmin > self.vmax:
-            raise TorchFEMError(f"vmin ({self.vmin}) must not exceed vmax ({self.vmax})")
-        if self.self_weight < 0 or not math.isfinite(self.self_weight):
-            raise TorchFEMError(f"self_weight must be >= 0, got {self.self_weight}")
-        if self.self_weight > 0 and not self.loads and self.vmin <= 0:
-            raise TorchFEMError(
-                "a self-weight problem without external loads needs vmin > 0 (the empty shape is "
-                "otherwise optimal, paper 001 §5.1)"
-            )
-        if self.rmin <= 0:
-            raise TorchFEMError(f"rmin must be positive, got {self.rmin}")
-
-    def with_size(self, nelx: int | None = None, nely: int | None = None, **changes):
-        """A copy at another resolution (and with other fields changed)."""
-        return replace(self, nelx=nelx or self.nelx, nely=nely or self.nely, **changes)
-
-    def to_dict(self) -> dict:
-        d = asdict(self)
-        d.pop("extra")
-        return d
-
-    @classmethod
-    def from_dict(cls, data: dict) -> AppearanceProblem:
-        data = dict(data)
-        if "problem" in data and isinstance(data["problem"], str):
-            base = builtin_problem(data.pop("problem"))
-            return replace(base, **data)
-        unknown = set(data) - set(cls.__dataclass_fields__)
-        if unknown:
-            raise TorchFEMError(f"unknown problem keys {sorted(unknown)}")
-        return cls(**data)
-
-    @classmethod
-    def from_toml(cls, path) -> AppearanceProblem:
-        """Read a problem from a TOML file (the keys of this dataclass; ``problem = "bridge"``
-        starts from a built-in scenario)."""
-        p = Path(path)
-        if not p.is_file():
-            raise FileNotFoundError(f"problem file not found: {str(p)!r}")
-        with p.open("rb") as fh:
-            data = tomllib.load(fh)
-        return cls.from_dict(data.get("problem", data) if "nelx" not in data else data)
-
-
-def _dofs(d):
-    d = str(d)
-    if not d or set(d) - set("xy"):
-        raise TorchFEMError(f"support dofs must be 'xy', 'x' or 'y', got {d!r}")
-    return d
-
-
-def _force(f):
-    try:
-        fx, fy = (float(v) for v in f)
-    except (TypeError, ValueError):
-        raise TorchFEMError(f"a load force is (fx, fy), got {f!r}") from None
-    return (fx, fy)
-
-
-def _bridge(**kw):
-    # paper Fig. 1/3: anchored by its bottom corners, a deck load along the top, a solid deck
-    base = dict(
-        nelx=160,
-        nely=80,
-        supports=(
-            (((0.0, 0.0), (0.05, 0.0)), "xy"),
-            (((0.95, 0.0), (1.0, 0.0)), "xy"),
-        ),
-        loads=((((0.0, 1.0), (1.0, 1.0)), (0.0, -1.0)),),
-        passive_solid=(((0.0, 0.96), (1.0, 1.0)),),
-        vmax=0.35,
-        name="bridge",
-    )
-    return {**base, **kw}
-
-
-BUILTIN_PROBLEMS = {
-    "bridge": lambda: AppearanceProblem(**_bridge()),
-    "bridge_symmetric": lambda: AppearanceProblem(**_bridge(symmetry="x", name="bridge_symmetric")),
-    # paper Fig. 11: fixed on the ground, shelves cantilevered from the sides
-    "shelf": lambda: AppearanceProblem(
-        nelx=96,
-        nely=144,
-        supports=((((0.3, 0.0), (0.7, 0.0)), "xy"),),
-        loads=(
-            (((0.97, 0.33), (1.0, 0.33)), (0.0, -1.0)),
-            (((0.97, 0.66), (1.0, 0.66)), (0.0, -1.0)),
-            (((0.97, 1.0), (1.0, 1.0)), (0.0, -1.0)),
-            (((0.0, 0.5), (0.03, 0.5)), (0.0, -1.0)),
-            (((0.0, 1.0), (0.03, 1.0)), (0.0, -1.0)),
-        ),
-        passive_solid=(
-            ((0.94, 0.30), (1.0, 0.36)),
-            ((0.94, 0.63), (1.0, 0.69)),
-            ((0.94, 0.95), (1.0, 1.0)),
-            ((0.0, 0.47), (0.06, 0.53)),
-            ((0.0, 0.95), (0.06, 1.0)),
-        ),
-        vmax=0.35,
-        name="shelf",
-    ),
-    # paper Fig. 12: two feet on the table, a phone leaning on the top-left, a lip at the front
-    "phone_stand": lambda: AppearanceProblem(
-        nelx=128,
-        nely=128,
-        supports=(
-            (((0.0, 0.0), (0.15, 0.0)), "xy"),
-            (((0.85, 0.0), (1.0, 0.0)), "xy"),
-        ),
-        loads=(
-            (((0.0, 1.0), (0.1, 1.0)), (0.45, -0.9)),
-            (((0.85, 0.3), (0.95, 0.3)), (0.0, -0.4)),
-        ),
-        passive_solid=(((0.0, 0.94), (0.12, 1.0)), ((0.84, 0.26), (0.96, 0.32))),
-        vmax=0.3,
-        name="phone_stand",
-    ),
-    # paper Fig. 7: self-weight only (no external force), v_min > 0
-    "arch_selfweight": lambda: AppearanceProblem(
-        nelx=128,
-        nely=64,
-        supports=(
-            (((0.0, 0.0), (0.08, 0.0)), "xy"),
-            (((0.92, 0.0), (1.0, 0.0)), "xy"),
-        ),
-        self_weight=1.0,
-        vmin=0.2,
-        vmax=1.0,
-        name="arch_selfweight",
-    ),
-}
-
-
-def builtin_problem(name: str, **changes) -> AppearanceProblem:
-    """A built-in scenario (``bridge``, ``bridge_symmetric``, ``shelf``, ``phone_stand``,
-    ``arch_selfweight``), optionally with fields changed (e.g. ``nelx=80, nely=40``)."""
-    try:
-        p = BUILTIN_PROBLEMS[name]()
-    except KeyError:
-        raise TorchFEMError(
-            f"unknown problem {name!r}; choose one of {sorted(BUILTIN_PROBLEMS)}"
-        ) from None
-    return replace(p, **changes) if changes else p
+        names = ["auto", *available_backends()]
+        if self.backend not in names:
+            raise TorchFEMError(f"backend = {self.backend!r}: choose one of {', '.join(names)}")

@@ -234,12 +234,8 @@ def run(
     """
     settings = Settings() if settings is None else settings
     out = _output_dir(out)
-    ckpt = Checkpoints(
-        out,
-        every=settings.checkpoint_every,
-        resume=resume,
-        identity={k: v for k, v in problem.to_dict().items() if k != "max_iter"},
-    )
+    identity = {k: v for k, v in problem.to_dict().items() if k != "max_iter"}
+    ckpt = Checkpoints(out, every=settings.checkpoint_every, resume=resume, identity=identity)
     model = ComplianceModel(problem, device=resolve_device(device), backend=settings.backend)
     x = model.initial().requires_grad_(True)
     opt = make_optimizer(problem, [x])
@@ -247,12 +243,7 @@ def run(
     state: dict = {"scale": None}
     saved = ckpt.load()
     if saved is not None:
-        with torch.no_grad():
-            x.copy_(saved["x"].to(x))
-        opt.load_state_dict(saved["optimizer"])
-        history, state = saved["history"], saved["state"]
-        if model.projection is not None:
-            model.projection.beta = saved["beta"]
+        history, state = _restore(saved, model, x, opt)
     start = ckpt.resumed_from or 0
 
     def snapshot():
@@ -264,14 +255,8 @@ def run(
             "beta": None if model.projection is None else model.projection.beta,
         }
 
-    bar = tqdm(
-        total=problem.max_iter,
-        initial=start,
-        disable=not settings.progress,
-        file=sys.stderr,
-        desc=problem.name,
-        leave=False,
-    )
+    bar = tqdm(total=problem.max_iter, initial=start, disable=not settings.progress,
+               file=sys.stderr, desc=problem.name, leave=False)  # fmt: skip
     iter_times, clock = [], [time.perf_counter()]
 
     def after(it, ev, change, converged):
@@ -289,33 +274,48 @@ def run(
             model, x, opt, optimizer=problem.optimizer, max_iter=problem.max_iter,
             tol=problem.tol, history=history, state=state, it=start, after=after,
         )  # fmt: skip
+    timings = {
+        "total_s": ckpt.elapsed,
+        "per_iteration_s": float(np.mean(iter_times)) if iter_times else None,
+    }
+    result = _result(model, x, settings, history, it, converged, timings, ckpt.resumed_from)
+    if out is None:
+        return result
+    files = save(result, out)
+    return dataclasses.replace(result, path=out, files=files)
+
+
+def _restore(saved: dict, model, x, opt) -> tuple[dict, dict]:
+    """Put a checkpoint's design, optimizer state and β back; returns its history and state."""
+    with torch.no_grad():
+        x.copy_(saved["x"].to(x))
+    opt.load_state_dict(saved["optimizer"])
+    if model.projection is not None:
+        model.projection.beta = saved["beta"]
+    return saved["history"], saved["state"]
+
+
+def _result(model, x, settings, history, it, converged, timings, resumed_from):
     with torch.no_grad():
         x_phys, _ = model.physical(x)
-    shape = tuple(problem.shape)
-    to_grid = lambda t: t.detach().cpu().numpy().reshape(shape)
-    result = ComplianceResult(
-        problem=problem,
+    shape = tuple(model.problem.shape)
+    to_grid = lambda t: t.detach().cpu().numpy().reshape(shape)  # noqa: E731
+    return ComplianceResult(
+        problem=model.problem,
         settings=settings,
         density=to_grid(x_phys),
         history=history,
         iterations=it,
         converged=converged,
-        timings={
-            "total_s": ckpt.elapsed,
-            "per_iteration_s": float(np.mean(iter_times)) if iter_times else None,
-        },
+        timings=timings,
         anchors=to_grid(model.anchors()),
         passive_solid=to_grid(model.passive_solid),
         passive_void=to_grid(model.passive_void),
         cell_size=model.grid.cell_size,
         origin=model.grid.origin,
         n_design_variables=model.n_vars,
-        resumed_from=ckpt.resumed_from,
+        resumed_from=resumed_from,
     )
-    if out is None:
-        return result
-    files = save(result, out)
-    return dataclasses.replace(result, path=out, files=files)
 
 
 def _output_dir(out) -> Path | None:

@@ -1,4 +1,4 @@
-"""A bridge that looks like an exemplar pattern (paper 001, Fig. 1/3).
+"""A bridge that looks like an exemplar pattern (Martínez et al. 2015, Figs. 1 and 3).
 
 Minimize the appearance energy of the "cells" exemplar under C <= 1.2 C_opt and V <= 35 %,
 then write the result directory, the panel PNG (exemplar | C_opt shape | result) and the laser-cut
@@ -9,8 +9,6 @@ SVG/DXF. Run it as ``python docs/examples/appearance_bridge.py [--small] [--out 
 import argparse
 import os
 
-import torch
-
 from designs import appearance
 
 parser = argparse.ArgumentParser()
@@ -19,25 +17,23 @@ parser.add_argument("--out", default="out/appearance_bridge")
 parser.add_argument("--exemplar", default="cells", help="cells, grid, sponge, web or an image")
 args = parser.parse_args()
 small = args.small or os.environ.get("TORCHFEM_EXAMPLE_SMALL") == "1"
-torch.set_default_dtype(torch.float64)
 
 if small:  # 48x24 cells, N = 5 neighbourhoods, short iteration caps
-    problem = appearance.builtin_problem("bridge", nelx=48, nely=24)
-    exemplar = appearance.make_exemplar(args.exemplar, size=(64, 64), seed=0, feature=10)
-    settings = appearance.AppearanceSettings(
-        alpha=1.2, delta=2, iterations=(12, 6, 3), copt_iterations=(30, 15, 8)
+    problem = appearance.builtin(
+        "bridge", nelx=48, nely=24, exemplar=args.exemplar, exemplar_size=64, exemplar_feature=10
+    )
+    settings = appearance.Settings(
+        alpha=1.2, delta=2, iterations=[12, 6, 3], copt_iterations=[30, 15, 8]
     )
 else:  # 160x80 cells, N = 15, the paper's caps 40/20/10
-    problem = appearance.builtin_problem("bridge", nelx=160, nely=80)
-    exemplar = appearance.make_exemplar(args.exemplar, size=(200, 200), seed=0, feature=24)
-    settings = appearance.AppearanceSettings(alpha=1.2)
+    problem = appearance.builtin("bridge", exemplar=args.exemplar, exemplar_feature=24)
+    settings = appearance.Settings(alpha=1.2)
 
-result = appearance.run(problem, exemplar, settings)
-written = appearance.save_result(result, args.out)
+result = appearance.run(problem, settings, out=args.out)
 print(
     f"C/C_opt = {result.compliance_ratio:.4f} (alpha {settings.alpha}), "
     f"A = {result.appearance_energy:.5g} (C_opt shape: {result.appearance_energy_c_opt:.5g}), "
     f"V = {result.volume_fraction:.3f}, iterations {result.iterations_per_level}, "
     f"{result.timings['total_s']:.1f} s"
 )
-print("wrote", ", ".join(sorted(written)))
+print("wrote", ", ".join(sorted(result.files)))

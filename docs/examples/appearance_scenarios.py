@@ -1,4 +1,4 @@
-"""The scenarios of paper 001 (Figs. 7, 10, 11, 12), each with two exemplars.
+"""The scenarios of Martínez et al. 2015 (Figs. 7, 10, 11, 12), each with two exemplars.
 
 Bridge (symmetric, Fig. 10), shelf (Fig. 11), phone stand (Fig. 12) and an arch carrying only
 its own weight (Fig. 7, Pedersen's interpolation, v_min = 20 %), each optimized at α = 1.2 for
@@ -9,8 +9,9 @@ Run ``python docs/examples/appearance_scenarios.py [--small] [--out PNG]``.
 
 import argparse
 import os
+from dataclasses import replace
 
-import torch
+from matplotlib.figure import Figure
 
 from designs import appearance
 
@@ -19,7 +20,6 @@ parser.add_argument("--small", action="store_true", help="reduced size (tests)")
 parser.add_argument("--out", default="out/appearance_scenarios.png")
 args = parser.parse_args()
 small = args.small or os.environ.get("TORCHFEM_EXAMPLE_SMALL") == "1"
-torch.set_default_dtype(torch.float64)
 
 # (problem, finest grid): sizes divisible by 4 (8 along x for the mirrored bridge)
 SCENARIOS = {
@@ -30,42 +30,35 @@ SCENARIOS = {
 }
 if small:
     SCENARIOS = {name: (nx // 2, ny // 2) for name, (nx, ny) in SCENARIOS.items()}
-    settings = appearance.AppearanceSettings(
-        delta=2, levels=2, iterations=(6, 3), copt_iterations=(20, 10)
+    settings = appearance.Settings(
+        delta=2, levels=2, iterations=[6, 3], copt_iterations=[20, 10], progress=False
     )
-    size, feature = (40, 40), 8
+    size, feature = 40, 8
 else:
-    settings = appearance.AppearanceSettings(
-        delta=3, iterations=(12, 6, 4), copt_iterations=(60, 30, 15)
+    settings = appearance.Settings(
+        delta=3, iterations=[12, 6, 4], copt_iterations=[60, 30, 15], progress=False
     )
-    size, feature = (64, 64), 10
-exemplars = {
-    kind: appearance.make_exemplar(kind, size=size, seed=0, feature=feature)
-    for kind in ("cells", "grid")
-}
+    size, feature = 64, 10
 
 rows = []
 for name, (nx, ny) in SCENARIOS.items():
-    problem = appearance.builtin_problem(name, nelx=nx, nely=ny)
+    problem = appearance.builtin(
+        name, nelx=nx, nely=ny, exemplar_size=size, exemplar_feature=feature
+    )
     reference = appearance.compliance_reference(problem, settings)
     results = {
-        kind: appearance.run(problem, ex, settings, reference=reference)
-        for kind, ex in exemplars.items()
+        kind: appearance.run(replace(problem, exemplar=kind), settings, reference=reference)
+        for kind in ("cells", "grid")
     }
     rows.append((name, reference, results))
     print(name, {k: f"C/C_opt {r.compliance_ratio:.3f}" for k, r in results.items()})
-
-import matplotlib  # noqa: E402
-
-matplotlib.use("Agg")
-from matplotlib.figure import Figure  # noqa: E402
 
 fig = Figure(figsize=(7.5, 2.0 * len(rows)), layout="constrained")
 axes = fig.subplots(len(rows), 3, squeeze=False)
 
 
 def show(ax, field, title):
-    ax.imshow(field.numpy().T, origin="lower", cmap="Greys", vmin=0, vmax=1)
+    ax.imshow(field.T, origin="lower", cmap="Greys", vmin=0, vmax=1)
     ax.set_title(title, fontsize=7)
     ax.set_xticks([])
     ax.set_yticks([])

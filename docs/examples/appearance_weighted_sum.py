@@ -1,5 +1,5 @@
-"""The weighted-sum failure of paper 001, Fig. 5: the linear blend A + λ C/C_opt needs λ tuned
-per exemplar, the constrained form (C <= α C_opt) does not.
+"""The weighted-sum failure of Martínez et al. 2015, Fig. 5: the linear blend A + λ C/C_opt
+needs λ tuned per exemplar, the constrained form (C <= α C_opt) does not.
 
 For two exemplars, optimize the bridge with the blend at several λ and with the constraint at
 α = 1.2, and draw one panel: each row an exemplar, each column a λ (then the constrained result),
@@ -10,7 +10,7 @@ import argparse
 import os
 from dataclasses import replace
 
-import torch
+from matplotlib.figure import Figure
 
 from designs import appearance
 
@@ -19,48 +19,44 @@ parser.add_argument("--small", action="store_true", help="reduced size (tests)")
 parser.add_argument("--out", default="out/appearance_weighted_sum.png")
 args = parser.parse_args()
 small = args.small or os.environ.get("TORCHFEM_EXAMPLE_SMALL") == "1"
-torch.set_default_dtype(torch.float64)
 
 if small:
-    problem = appearance.builtin_problem("bridge", nelx=32, nely=16, vmax=0.3)
-    size, feature = (40, 40), 8
-    settings = appearance.AppearanceSettings(
-        delta=2, levels=2, iterations=(8, 4), copt_iterations=(20, 10)
+    problem = appearance.builtin(
+        "bridge", nelx=32, nely=16, volfrac=0.3, exemplar_size=40, exemplar_feature=8
+    )
+    settings = appearance.Settings(
+        delta=2, levels=2, iterations=[8, 4], copt_iterations=[20, 10], progress=False
     )
 else:
-    problem = appearance.builtin_problem("bridge", nelx=96, nely=48, vmax=0.3)
-    size, feature = (120, 120), 16
-    settings = appearance.AppearanceSettings(
-        delta=4, iterations=(20, 10, 5), copt_iterations=(60, 30, 15)
+    problem = appearance.builtin(
+        "bridge", nelx=96, nely=48, volfrac=0.3, exemplar_size=120, exemplar_feature=16
+    )
+    settings = appearance.Settings(
+        delta=4, iterations=[20, 10, 5], copt_iterations=[60, 30, 15], progress=False
     )
 lambdas = (0.01, 0.1, 1.0, 10.0)
 reference = appearance.compliance_reference(problem, settings)
 rows = []
 for kind in ("cells", "sponge"):
-    exemplar = appearance.make_exemplar(kind, size=size, seed=0, feature=feature)
+    with_exemplar = replace(problem, exemplar=kind)
     row = []
     for lam in lambdas:
         res = appearance.run(
-            problem, exemplar, replace(settings, weighted_sum=lam), reference=reference
+            with_exemplar, replace(settings, weighted_sum=lam), reference=reference
         )
         row.append((f"A + {lam:g} C/C_opt", res))
-    res = appearance.run(problem, exemplar, replace(settings, alpha=1.2), reference=reference)
+    res = appearance.run(with_exemplar, replace(settings, alpha=1.2), reference=reference)
     row.append(("ours, α = 1.2", res))
-    rows.append((exemplar, row))
+    rows.append((res.exemplar, row))
     print(kind, [f"{t}: x{r.compliance_ratio:.2f}" for t, r in row])
-
-import matplotlib  # noqa: E402
-
-matplotlib.use("Agg")
-from matplotlib.figure import Figure  # noqa: E402
 
 fig = Figure(figsize=(2.2 * (len(lambdas) + 2), 1.5 * len(rows)), layout="constrained")
 axes = fig.subplots(len(rows), len(lambdas) + 2, squeeze=False)
 for (exemplar, row), ax_row in zip(rows, axes, strict=True):
-    ax_row[0].imshow(exemplar.numpy().T, origin="lower", cmap="Greys", vmin=0, vmax=1)
+    ax_row[0].imshow(exemplar.T, origin="lower", cmap="Greys", vmin=0, vmax=1)
     ax_row[0].set_title("exemplar", fontsize=7)
     for ax, (title, res) in zip(ax_row[1:], row, strict=True):
-        ax.imshow(res.density.numpy().T, origin="lower", cmap="Greys", vmin=0, vmax=1)
+        ax.imshow(res.density.T, origin="lower", cmap="Greys", vmin=0, vmax=1)
         ax.set_title(f"{title}\n×{res.compliance_ratio:.2f}", fontsize=7)
 for ax in axes.ravel():
     ax.set_xticks([])

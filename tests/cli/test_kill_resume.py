@@ -29,6 +29,12 @@ CASES = {
     ),
     # the paper's bar with one extra vertex set, L0 by ADMM (converges in 5-6 iterations)
     "material": (["material", "--problem", "bar", "--extra-sets", "1", "--no-vtu"], 2),
+    # two levels of the bridge (32x16, 64x32), N = 7: C_opt, then 10 appearance iterations
+    "appearance": (
+        "appearance --problem bridge --nelx 64 --nely 32 --levels 2 --delta 3 --exemplar-size 64 "
+        "--exemplar-feature 10 --iterations 6,4 --copt-iterations 20,10 --no-cut".split(),
+        2,
+    ),
 }
 
 ENV = {**os.environ, "OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}

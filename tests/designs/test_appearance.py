@@ -7,28 +7,32 @@ import pytest
 import torch
 
 from designs.appearance import (
-    AppearanceProblem,
-    AppearanceSettings,
     ExemplarIndex,
-    LevelModel,
+    Load,
+    Problem,
+    Settings,
     appearance_energy,
-    appearance_gradient,
-    binary_appearance_energy,
-    builtin_problem,
-    exact_matches,
-    exemplar_from_image,
-    exemplar_to_image,
-    level_shapes,
-    load_exemplar,
+    builtin,
+    compliance_reference,
     make_exemplar,
-    match_counts,
-    occurrence_map,
     patchmatch,
-    procedural_exemplar,
     random_matches,
     target_patches,
-    upsample_matches,
 )
+from designs.appearance.energy import (
+    appearance_gradient,
+    binary_appearance_energy,
+    match_counts,
+    neighbourhood_patches,
+)
+from designs.appearance.exemplars import (
+    exemplar_from_image,
+    exemplar_to_image,
+    load_exemplar,
+    procedural_exemplar,
+)
+from designs.appearance.levels import GridLevel, level_shapes
+from designs.appearance.matching import exact_matches, occurrence_map, upsample_matches
 from torchfem.errors import TorchFEMError
 
 # ---------------------------------------------------------------- exemplars
@@ -155,7 +159,6 @@ def test_binary_counts_form_equals_general_form():
 
 def _exact_costs(x, index, r):
     """d(c, e') for all candidates by brute force: (n_cells, n_centers)."""
-    from designs.appearance import neighbourhood_patches
 
     v, valid = neighbourhood_patches(x, index.delta)
     P = index.patches.to(x.dtype)
@@ -175,7 +178,6 @@ def test_patchmatch_finds_exact_nearest_neighbours_of_an_exemplar_crop():
     got = exact.gather(1, index.rows(m)[:, None])[:, 0]
     assert float((got - best).abs().max()) < 1e-4  # every cell reached its optimum
     # and the reported cost is d up to the per-cell constant sum x^r
-    from designs.appearance import neighbourhood_patches
 
     v, valid = neighbourhood_patches(x, 3)
     const = ((v.abs() ** 1.2) * valid).sum(1)
@@ -215,7 +217,6 @@ def test_occurrence_term_and_its_normalization():
 def test_patchmatch_bookkeeping_with_occurrence_term():
     """The reported cost of every cell is the similarity of the match it ends with, recomputed
     by brute force (catches stale costs in the partial updates of the propagation)."""
-    from designs.appearance import neighbourhood_patches
     from designs.appearance.matching import _occurrence_penalty
 
     ex = make_exemplar("cells", size=(36, 30), seed=3, feature=8)
@@ -236,7 +237,6 @@ def test_patchmatch_bookkeeping_with_occurrence_term():
 
 
 def test_strided_windows_equal_unfold():
-    from designs.appearance import neighbourhood_patches
 
     x = torch.rand(9, 6, dtype=torch.float64)
     for delta in (1, 3, 5):
@@ -350,83 +350,87 @@ def test_patchmatch_on_cuda_matches_cpu_costs():
 
 def test_problem_validation():
     with pytest.raises(TorchFEMError, match="no supports"):
-        AppearanceProblem(nelx=8, nely=4, loads=((((0, 1), (1, 1)), (0, -1)),))
+        Problem(shape=[8, 4], loads=[Load(box=[[0, 1], [1, 1]], force=[0, -1])])
     with pytest.raises(TorchFEMError, match="must not exceed"):
-        builtin_problem("bridge", vmin=0.5, vmax=0.3)
+        builtin("bridge", vmin=0.5, volfrac=0.3)
     with pytest.raises(TorchFEMError, match="vmin > 0"):
-        builtin_problem("arch_selfweight", vmin=0.0)
+        builtin("arch_selfweight", vmin=0.0)
     with pytest.raises(TorchFEMError, match="alpha must be >= 1"):
-        AppearanceSettings(alpha=0.9)
+        Settings(alpha=0.9)
     with pytest.raises(TorchFEMError, match="multiple of"):
-        level_shapes(30, 16, 3)
+        level_shapes((30, 16), 3)
 
 
 def test_problem_from_toml(tmp_path):
     f = tmp_path / "p.toml"
-    f.write_text('problem = "bridge"\nnelx = 32\nnely = 16\nvmax = 0.3\n')
-    p = AppearanceProblem.from_toml(f)
-    assert (p.nelx, p.nely, p.vmax, p.name) == (32, 16, 0.3, "bridge")
+    f.write_text('base = "bridge"\nshape = [32, 16]\nvolfrac = 0.3\n')
+    p = Problem.from_toml(f)
+    assert (p.nelx, p.nely, p.volfrac, p.name) == (32, 16, 0.3, "bridge")
+
+
+def _level(problem, shape, **settings):
+    return GridLevel(problem, shape, Settings(**settings))
 
 
 def test_level_model_passive_symmetry_and_kosaka_swan_average():
-    p = builtin_problem("bridge_symmetric", nelx=16, nely=8)
-    m = LevelModel(p, (16, 8))
+    p = builtin("bridge_symmetric", nelx=16, nely=8)
+    m = _level(p, (16, 8)).domain
     assert m.copies == 2
-    xd = torch.rand(m.n_design, dtype=torch.float64)
+    xd = torch.rand(m.n_vars, dtype=torch.float64)
     x = m.full(xd).reshape(16, 8)
     torch.testing.assert_close(x, x.flip(0))  # mirrored about the vertical mid-line
     assert bool((x[:, -1] == 1).all())  # the passive deck
     torch.testing.assert_close(m.design(m.full(xd)), xd)
     # the gradient of f(full(x*)) / S is the average of the two copies' gradients
     xg = xd.clone().requires_grad_(True)
-    C = m.compliance(m.full(xg), filtered=False)
+    C = m.compliance(xg)
     (g_star,) = torch.autograd.grad(C / m.copies, xg)
     xf = m.full(xd).clone().requires_grad_(True)
-    (g_full,) = torch.autograd.grad(m.compliance(xf, filtered=False), xf)
+    sol = m.elasticity.solve(m.stiffness(xf), forces=m.forces(xf))
+    (g_full,) = torch.autograd.grad(sol.compliance(), xf)
     gf = g_full.reshape(16, 8)
-    avg = (0.5 * (gf + gf.flip(0))).reshape(-1)[m.design_cells]
+    avg = (0.5 * (gf + gf.flip(0))).reshape(-1)[m.representatives]
     torch.testing.assert_close(g_star, avg)
 
 
 def test_self_weight_loads_and_gradient():
-    p = builtin_problem("arch_selfweight", nelx=8, nely=4)
-    m = LevelModel(p, (8, 4))
+    p = builtin("arch_selfweight", nelx=8, nely=4)
+    m = _level(p, (8, 4)).domain
     x = torch.full((32,), 0.5, dtype=torch.float64)
     F = m.forces(x).view(-1, 2)
     # total weight = g * sum(x_e * area) = 1 * 0.5 * 32 (unit cells), all downwards
     assert float(F[:, 1].sum()) == pytest.approx(-16.0)
     assert float(F[:, 0].abs().sum()) == 0
     xg = x.clone().requires_grad_(True)
-    f = lambda t: m.compliance(t, filtered=False)
-    assert torch.autograd.gradcheck(f, (xg,), eps=1e-6, atol=1e-6, rtol=1e-4)
+    assert torch.autograd.gradcheck(m.compliance, (xg,), eps=1e-6, atol=1e-6, rtol=1e-4)
     # Pedersen below mu = 0.25: linear stiffness
     assert float(m.stiffness(torch.tensor([0.1]))) == pytest.approx(0.1 * 0.25**2, rel=1e-6)
 
 
 @pytest.mark.parametrize("name", ["bridge", "arch_selfweight"])
 def test_cached_compliance_equals_the_adjoint_solve_and_reuses_its_solve(name, monkeypatch):
-    """The level model's compliance (one cached solve, energy surrogate for the gradient)
-    against autograd through :meth:`Elasticity.solve`; a second call at the same densities
-    (GCMMA's accepted point, then the next step's gradient) does not solve again."""
-    p = builtin_problem(name, nelx=16, nely=8)
-    m = LevelModel(p, (16, 8))
-    x = (torch.rand(m.n_design, dtype=torch.float64) * 0.8 + 0.1).requires_grad_(True)
+    """The level's compliance (one cached solve, energy surrogate for the gradient) against
+    autograd through :meth:`Elasticity.solve`; a second call at the same densities (GCMMA's
+    accepted point, then the next step's gradient) does not solve again."""
+    p = builtin(name, nelx=16, nely=8)
     for filtered in (False, True):
-        xs = m.sens(m.full(x)) if filtered else m.full(x)
-        ref = m.fe.solve(m.stiffness(xs), forces=m.forces(xs)).compliance()
+        m = _level(p, (16, 8), filter="sensitivity" if filtered else "none").domain
+        x = (torch.rand(m.n_vars, dtype=torch.float64) * 0.8 + 0.1).requires_grad_(True)
+        xs = m.physical(x)[1]
+        ref = m.elasticity.solve(m.stiffness(xs), forces=m.forces(xs)).compliance()
         (g_ref,) = torch.autograd.grad(ref, x)
         with torch.no_grad():
-            c0 = m.compliance(m.full(x), filtered=filtered)
-        calls, solve = [], m.fe.solve
+            c0 = m.compliance(x)
+        calls, solve = [], m.elasticity.solve
 
         def counted(*a, calls=calls, solve=solve, **k):
             calls.append(1)
             return solve(*a, **k)
 
-        monkeypatch.setattr(m.fe, "solve", counted)
-        c = m.compliance(m.full(x), filtered=filtered)
+        monkeypatch.setattr(m.elasticity, "solve", counted)
+        c = m.compliance(x)
         (g,) = torch.autograd.grad(c, x)
-        monkeypatch.setattr(m.fe, "solve", solve)
+        monkeypatch.setattr(m.elasticity, "solve", solve)
         assert calls == []
         torch.testing.assert_close(c.detach(), ref.detach(), rtol=1e-12, atol=0)
         torch.testing.assert_close(c0, ref.detach(), rtol=1e-12, atol=0)
@@ -437,24 +441,21 @@ def test_cached_compliance_equals_the_adjoint_solve_and_reuses_its_solve(name, m
     "name", ["bridge", "bridge_symmetric", "shelf", "phone_stand", "arch_selfweight"]
 )
 def test_builtin_scenarios_discretize_on_every_level(name):
-    p = builtin_problem(name)
-    shapes = level_shapes(p.nelx, p.nely, 3, p.symmetry == "x")
+    p = builtin(name)
+    shapes = level_shapes(p.shape, 3, p.symmetry)
     for shape in shapes[:2]:  # the coarse levels: cheap, and the hardest for thin boxes
-        m = LevelModel(p, shape)
-        x = m.full(torch.full((m.n_design,), 0.5, dtype=torch.float64))
-        C = float(m.compliance(x, filtered=False))
+        m = _level(p, shape).domain
+        C = float(m.compliance(torch.full((m.n_vars,), 0.5, dtype=torch.float64)))
         assert np.isfinite(C) and C > 0
-        if p.passive_solid:
+        if any(region.value == 1 for region in p.passive):
             assert bool(m.passive_solid.any())
 
 
 def test_self_weight_c_opt_is_consistent_across_levels():
     """Under self-weight ∂C/∂x changes sign and Sigmund's filter made the fine level's SIMP
     diverge (C_opt 1.3e8 against 3.9e4 on the coarse level); unfiltered, the levels agree."""
-    from designs.appearance import compliance_reference
-
-    p = builtin_problem("arch_selfweight", nelx=32, nely=16)
-    s = AppearanceSettings(delta=2, levels=2, iterations=(6, 3), copt_iterations=(20, 10))
+    p = builtin("arch_selfweight", nelx=32, nely=16)
+    s = Settings(delta=2, levels=2, iterations=[6, 3], copt_iterations=[20, 10])
     ref = compliance_reference(p, s)
     coarse, fine = ref.c_opt_per_level
     assert 0.5 < fine / coarse < 2.0, ref.c_opt_per_level

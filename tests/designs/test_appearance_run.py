@@ -13,18 +13,11 @@ import numpy as np
 import pytest
 
 from cli.main import main
-from designs.appearance import (
-    AppearanceSettings,
-    builtin_problem,
-    compliance_reference,
-    make_exemplar,
-    run,
-    save_result,
-)
+from designs.appearance import Settings, builtin, compliance_reference, run
 
 ROOT = Path(__file__).resolve().parents[2]
 # two levels of 8x4 and 16x8 cells, N = 5: the whole flow in seconds
-TINY = AppearanceSettings(delta=2, levels=2, iterations=(4, 2), copt_iterations=(10, 5))
+TINY = Settings(delta=2, levels=2, iterations=[4, 2], copt_iterations=[10, 5], progress=False)
 
 
 @pytest.mark.slow
@@ -35,15 +28,18 @@ def test_alpha_sweep_respects_the_bound_and_trades_compliance_for_appearance():
     (With the barrier subproblem solver the α = 1.5 run stopped at C/C_opt = 1.44 and α = 2
     came out 1 % worse; with the exact dual subproblem solution each run uses its budget. The
     values are path dependent at the 10 % level, the ordering is not.)"""
-    problem = builtin_problem("bridge", nelx=48, nely=24)
-    exemplar = make_exemplar("cells", size=(64, 64), feature=10)
-    settings = AppearanceSettings(delta=2, iterations=(20, 10, 5), copt_iterations=(40, 20, 10))
+    problem = builtin(
+        "bridge", nelx=48, nely=24, exemplar="cells", exemplar_size=64, exemplar_feature=10
+    )
+    settings = Settings(
+        delta=2, iterations=[20, 10, 5], copt_iterations=[40, 20, 10], progress=False
+    )
     ref = compliance_reference(problem, settings)
     runs = []
     for alpha in (1.0, 1.2, 1.5, 2.0):
-        res = run(problem, exemplar, replace(settings, alpha=alpha), reference=ref)
+        res = run(problem, replace(settings, alpha=alpha), reference=ref)
         assert res.compliance <= alpha * res.c_opt * (1 + 1e-3), (alpha, res.compliance_ratio)
-        assert res.volume_fraction <= problem.vmax * (1 + 2e-3)
+        assert res.volume_fraction <= problem.volfrac * (1 + 2e-3)
         runs.append(res)
     energies = [r.appearance_energy for r in runs]
     assert all(b < a for a, b in zip(energies, energies[1:], strict=False)), energies
@@ -53,13 +49,13 @@ def test_alpha_sweep_respects_the_bound_and_trades_compliance_for_appearance():
 
 @pytest.mark.slow
 def test_small_run_writes_result_directory_panel_and_cut_files(tmp_path):
-    problem = builtin_problem("bridge", nelx=16, nely=8)
-    exemplar = make_exemplar("cells", size=(24, 24), feature=6)
-    res = run(problem, exemplar, TINY)
+    problem = builtin(
+        "bridge", nelx=16, nely=8, exemplar="cells", exemplar_size=24, exemplar_feature=6
+    )
+    res = run(problem, TINY, out=tmp_path / "r")
     assert res.compliance <= res.c_max * (1 + 1e-3)
     assert res.density.shape == (16, 8) and res.matches.shape == (16, 8, 2)
     assert len(res.history["appearance"]) == sum(res.iterations_per_level)
-    written = save_result(res, tmp_path / "r")
     meta = json.loads((tmp_path / "r" / "result.json").read_text())
     assert meta["design"] == "appearance" and meta["format_version"] == 1
     for key in ("compliance", "c_opt", "c_max", "appearance_energy", "volume_fraction"):
@@ -67,9 +63,41 @@ def test_small_run_writes_result_directory_panel_and_cut_files(tmp_path):
     npz = np.load(tmp_path / "r" / "result.npz")
     assert npz["density"].shape == (16, 8) and npz["matches"].shape == (16, 8, 2)
     assert (tmp_path / "r" / "panel.png").read_bytes()[:4] == b"\x89PNG"
-    assert written["shape.svg"]["contours"] >= 1
+    from fabrication import cut_paths
+
+    assert cut_paths(res.density, res.anchors).n_contours >= 1
     assert "<svg" in (tmp_path / "r" / "shape.svg").read_text()
     assert (tmp_path / "r" / "shape.dxf").exists()
+    assert set(res.files) == {"result.npz", "result.json", "panel.png", "shape.svg", "shape.dxf"}
+
+
+class _Stop(Exception):
+    pass
+
+
+@pytest.mark.parametrize("stop", [1, 3, 6])  # after C_opt only, within level 0, on level 1
+def test_a_resumed_run_ends_where_an_uninterrupted_one_ends(tmp_path, stop):
+    """A run stopped after iteration ``stop - 1`` (its last checkpoint) and resumed repeats the
+    straight run bit for bit: level 0 has 4 iterations, so stop 6 resumes on level 1."""
+    problem = builtin(
+        "bridge", nelx=16, nely=8, exemplar="cells", exemplar_size=24, exemplar_feature=6
+    )
+    settings = replace(TINY, checkpoint_every=1, plot=False, cut=False)
+    straight = run(problem, settings)
+
+    def interrupt(iteration, x, info):
+        if iteration == stop:
+            raise _Stop
+
+    with pytest.raises(_Stop):
+        run(problem, settings, out=tmp_path, callback=interrupt)
+    resumed = run(problem, settings, out=tmp_path, resume=True)
+    assert resumed.resumed_from == stop - 1
+    assert resumed.history == straight.history
+    np.testing.assert_array_equal(resumed.density, straight.density)
+    np.testing.assert_array_equal(resumed.matches, straight.matches)
+    assert resumed.summary()["appearance_energy"] == straight.summary()["appearance_energy"]
+    assert resumed.c_opt_per_level == straight.c_opt_per_level
 
 
 def _cli(capsys, *args):
@@ -81,7 +109,7 @@ def _cli(capsys, *args):
     return code, out.out, out.err
 
 
-FAST = ["--nelx", "16", "--nely", "8", "--delta", "2", "--levels", "2", "--iterations", "3", "2"]
+FAST = ["--nelx", "16", "--nely", "8", "--delta", "2", "--levels", "2", "--iterations", "3,2"]
 
 
 @pytest.mark.slow
@@ -113,10 +141,10 @@ def test_cli_errors(tmp_path, capsys):
     assert code == 2 and "smaller than the 15x15 neighbourhood" in err
     code, _, err = _cli(capsys, "--alpha", "0.8", *out)
     assert code == 2 and "alpha must be >= 1" in err
-    code, _, err = _cli(capsys, "--vmin", "0.5", "--vmax", "0.3", *out)
+    code, _, err = _cli(capsys, "--vmin", "0.5", "--volfrac", "0.3", *out)
     assert code == 2 and "must not exceed" in err
     cfg = tmp_path / "p.toml"
-    cfg.write_text("nelx = 32\nnely = 16\nloads = [[[[0, 1], [1, 1]], [0, -1]]]\n")
+    cfg.write_text("shape = [32, 16]\n[[loads]]\nbox = [[0, 1], [1, 1]]\nforce = [0, -1]\n")
     code, _, err = _cli(capsys, "--config", str(cfg), *out)
     assert code == 2 and "no supports" in err
 

@@ -56,46 +56,117 @@ def star(r_outer: float = 0.08, r_inner: float = 0.045, points: int = 5) -> np.n
 
 
 def read_outline(path, scale: float = 1.0) -> np.ndarray:
-    """An outline from a file: rows of ``x y`` (.csv, .txt; comma or whitespace separated) or
-    the first path of an .svg (sampled), multiplied by ``scale`` (e.g. 1e-3 for mm)."""
+    """An outline from a file, multiplied by ``scale`` (e.g. 1e-3 for mm), (n, 2).
+
+    ``.csv``/``.txt``: one point ``x y`` per row, separated by a comma, a semicolon or
+    whitespace (further numeric columns are ignored); an optional header row of column names
+    (``x,y``), blank rows and ``#`` comments are skipped; the polygon may repeat its first point
+    at the end. ``.svg``: the first path, sampled. Anything else — other text where a number
+    belongs, NaN or inf, fewer than 3 distinct points, a self-intersecting polygon — raises a
+    :class:`~torchfem.errors.TorchFEMError` naming the file (and, for a bad row, its line)."""
     p = Path(path)
     if not p.exists():
         raise FileNotFoundError(f"outline file not found: {p}")
-    if p.suffix.lower() == ".svg":
-        from svgelements import SVG
-        from svgelements import Path as SvgPath
-
-        paths = [e for e in SVG.parse(str(p)).elements() if isinstance(e, SvgPath)]
-        if not paths:
-            raise TorchFEMError(f"{p} holds no path")
-        path0 = paths[0]
-        pts = np.array([(q.x, q.y) for q in (path0.point(t) for t in np.linspace(0, 1, 200))])
-        pts[:, 1] *= -1  # SVG's y points down
-    elif p.suffix.lower() in (".csv", ".txt"):
-        text = p.read_text().replace(",", " ")
-        pts = np.array(
-            [
-                [float(v) for v in ln.split()[:2]]
-                for ln in text.splitlines()
-                if ln.strip() and not ln.lstrip().startswith("#")
-            ]
-        )
+    try:
+        factor = float(scale)
+    except (TypeError, ValueError):
+        factor = float("nan")
+    if not (np.isfinite(factor) and factor > 0):
+        raise TorchFEMError(f"the outline scale must be a positive number, got {scale!r}")
+    suffix = p.suffix.lower()
+    if suffix == ".svg":
+        pts = _read_svg(p)
+    elif suffix in (".csv", ".txt"):
+        pts = _read_rows(p)
     else:
         raise TorchFEMError(f"unsupported outline file {p.name}: use .csv, .txt or .svg")
-    return validate_outline(_ccw(_dedupe(pts * scale)))
+    if len(pts) < 3:
+        raise TorchFEMError(f"{p}: an outline needs at least 3 points, the file holds {len(pts)}")
+    try:
+        return validate_outline(_ccw(_dedupe(pts * factor)))
+    except TorchFEMError as exc:
+        raise TorchFEMError(f"{p}: {exc}") from None
+
+
+def _read_rows(p: Path) -> np.ndarray:
+    """The (n, 2) points of a text outline (see :func:`read_outline`)."""
+    try:
+        text = p.read_text(encoding="utf-8-sig")  # -sig: a spreadsheet's byte-order mark
+    except UnicodeDecodeError:
+        raise TorchFEMError(f"{p}: not a text file (expected UTF-8 rows 'x y')") from None
+    expected = "two numbers x, y separated by a comma, semicolon or whitespace"
+    rows, first = [], True
+    for number, line in enumerate(text.splitlines(), start=1):
+        body = line.split("#", 1)[0].strip()
+        if not body:
+            continue
+        sep = ";" if ";" in body else "," if "," in body else None
+        fields = [f.strip().strip("\"'") for f in body.split(sep)]
+        while fields and not fields[-1]:  # a trailing separator
+            fields.pop()
+        values = [_number(f) for f in fields]
+        if first and all(v is None for v in values):
+            first = False  # a header row of column names
+            continue
+        first = False
+        bad = next((f for f, v in zip(fields, values, strict=True) if v is None), None)
+        if len(fields) < 2 or bad is not None:
+            got = f"{bad!r} in " if bad is not None else ""
+            hint = " (a decimal comma? write 1.5, not 1,5)" if sep == ";" and "," in body else ""
+            raise TorchFEMError(f"{p}, line {number}: expected {expected}; got {got}{line!r}{hint}")
+        if not all(np.isfinite(values[:2])):
+            raise TorchFEMError(
+                f"{p}, line {number}: coordinates must be finite numbers, got {line.strip()!r}"
+            )
+        rows.append(values[:2])
+    if not rows:
+        raise TorchFEMError(f"{p} holds no points: expected rows of {expected}")
+    return np.array(rows, dtype=float)
+
+
+def _number(text: str) -> float | None:
+    try:
+        return float(text)
+    except ValueError:
+        return None
+
+
+def _read_svg(p: Path) -> np.ndarray:
+    from svgelements import SVG
+    from svgelements import Path as SvgPath
+
+    try:
+        elements = list(SVG.parse(str(p)).elements())
+    except Exception as exc:  # svgelements raises the XML parser's errors, of several types
+        raise TorchFEMError(f"{p}: not a readable SVG file ({exc})") from None
+    paths = [e for e in elements if isinstance(e, SvgPath) and len(e) > 0]
+    if not paths:
+        raise TorchFEMError(f"{p} holds no path")
+    path0 = paths[0]
+    pts = np.array([(q.x, q.y) for q in (path0.point(t) for t in np.linspace(0, 1, 200))])
+    pts[:, 1] *= -1  # SVG's y points down
+    return pts
 
 
 def validate_outline(poly: np.ndarray) -> np.ndarray:
-    """Check a polygon (n, 2): at least 3 points, finite, simple (no self-intersection)."""
+    """Check a polygon (n, 2): at least 3 points, finite, enclosing an area, simple (no
+    self-intersection)."""
     from shapely.geometry import Polygon
+    from shapely.validation import explain_validity
 
     poly = np.asarray(poly, dtype=float)
     if poly.ndim != 2 or poly.shape[1] != 2 or len(poly) < 3:
-        raise TorchFEMError(f"an outline must be (n >= 3, 2) points, got {poly.shape}")
+        n = len(poly) if poly.ndim == 2 and poly.shape[1:] == (2,) else None
+        got = f"{n} distinct point{'s' if n != 1 else ''}" if n is not None else f"{poly.shape}"
+        raise TorchFEMError(f"an outline needs at least 3 points (n, 2), got {got}")
     if not np.isfinite(poly).all():
         raise TorchFEMError("the outline has NaN or inf coordinates")
-    if not Polygon(poly).is_valid:
-        raise TorchFEMError("the outline intersects itself")
+    spread = np.linalg.svd(poly - poly.mean(0), compute_uv=False)
+    if spread[1] <= 1e-9 * spread[0]:
+        raise TorchFEMError("the outline encloses no area (its points lie on a line)")
+    shape = Polygon(poly)
+    if not shape.is_valid:
+        raise TorchFEMError(f"the outline intersects itself ({explain_validity(shape)})")
     return poly
 
 

@@ -140,15 +140,15 @@ def test_clear_errors(tmp_path):
 
 
 def test_polygon_file_outline(tmp_path):
-    """An outline from a CSV file (mm) is triangulated over exactly its area and meshed as a bar
-    whose modes count in order."""
+    """An outline from a CSV file (mm, with a header row) is triangulated over exactly its area
+    and meshed as a bar whose modes count in order."""
     from shapely.geometry import Polygon
 
     from designs.frequency.outline import star
 
     poly = star(80.0, 45.0, 5)  # mm
     path = tmp_path / "star.csv"
-    path.write_text("\n".join(f"{x},{y}" for x, y in poly))
+    path.write_text("x,y\n" + "\n".join(f"{x},{y}" for x, y in poly))
     p = FrequencyProblem(
         shape=str(path),
         outline_scale=1e-3,

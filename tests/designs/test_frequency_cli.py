@@ -93,6 +93,7 @@ def test_run_mass_stand_json(tmp_path, capsys):
         (["frequency", "--targets", "440,400"], "increasing"),
         (["frequency", "--shape", "missing.csv"], "not found"),
         (["frequency", "--targets", "440,abc"], "comma-separated"),
+        (["frequency", "--shape", "TEXT.csv", "--modes", "all"], "line 3: expected two numbers"),
         (["mass", "--objective", "stand", "--shape", "missing.stl"], "not found"),
         (["mass", "--objective", "float", "--shape", "OPEN"], "watertight"),
     ],
@@ -102,6 +103,9 @@ def test_clear_errors(tmp_path, capsys, argv, message):
         box = trimesh.creation.box()
         trimesh.Trimesh(box.vertices, box.faces[:-1], process=False).export(tmp_path / "o.stl")
         argv = [str(tmp_path / "o.stl") if a == "OPEN" else a for a in argv]
+    if "TEXT.csv" in argv:
+        (tmp_path / "text.csv").write_text("x,y\n0,0\nten,0\n0,10\n")
+        argv = [str(tmp_path / "text.csv") if a == "TEXT.csv" else a for a in argv]
     argv = [str(tmp_path / a) if a.startswith("missing") else a for a in argv]
     with pytest.raises(SystemExit) as exc:
         main(["run", *argv, "--out", str(tmp_path / "x")])

@@ -57,7 +57,9 @@ def manifold_harmonics(vertices: np.ndarray, faces: np.ndarray, m: int) -> np.nd
 
     Eigenvectors of L φ = λ A φ for the m smallest λ (the first is the constant). Solved with
     scipy's shift-invert Lanczos; the unit-RMS scaling makes a coefficient a length in the
-    units of the offsets it multiplies.
+    units of the offsets it multiplies. Signs are fixed against a generic reference vector
+    (wᵀφ > 0), so the basis, and with it the shape a given α describes, does not depend on
+    the eigen-solver's round-off.
     """
     from scipy.sparse.linalg import eigsh
 
@@ -71,7 +73,14 @@ def manifold_harmonics(vertices: np.ndarray, faces: np.ndarray, m: int) -> np.nd
     order = np.argsort(lam)
     phi = phi[:, order]
     phi = phi / np.sqrt((phi**2).mean(0))
-    phi *= np.where(phi.sum(0) < 0, -1.0, 1.0)  # deterministic signs
+    # Deterministic signs: positive against w = 1 + 0.1 ξ (ξ a fixed random vector), the
+    # positive mean as before where that dominates. The mean alone is no reference: on a
+    # mirror-symmetric mesh every harmonic odd about the mirror sums to round-off (31 of the
+    # bar's first 64 even ones), so its sign followed the eigen-solver's last bits (scipy
+    # 1.17's C port of ARPACK flipped 35 of the bar's first 128: the same random α became
+    # another bar). ξ projects on every unit-RMS harmonic with a size of order √n.
+    w = 1.0 + 0.1 * np.random.default_rng(20161205).standard_normal(n)
+    phi *= np.where(w @ phi < 0, -1.0, 1.0)
     return phi
 
 

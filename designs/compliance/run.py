@@ -19,6 +19,7 @@ from torchfem.optim import GCMMA, MMA, OC
 
 from ..checkpoint import Checkpoints
 from ..domain import DesignDomain
+from ..resources import check_memory
 from ..result import Result, save, write_atomic
 from .model import ComplianceModel
 from .problem import Problem, Settings
@@ -236,7 +237,16 @@ def run(
     out = _output_dir(out)
     identity = {k: v for k, v in problem.to_dict().items() if k != "max_iter"}
     ckpt = Checkpoints(out, every=settings.checkpoint_every, resume=resume, identity=identity)
-    model = ComplianceModel(problem, device=resolve_device(device), backend=settings.backend)
+    device = resolve_device(device)
+    n_cases = max((ld.case for ld in problem.loads), default=0) + 1
+    check_memory(
+        problem.shape,
+        backend=settings.backend,
+        n_cases=n_cases,
+        device=device.type,
+        limit=settings.max_memory,
+    )
+    model = ComplianceModel(problem, device=device, backend=settings.backend)
     x = model.initial().requires_grad_(True)
     opt = make_optimizer(problem, [x])
     history = new_history(model)

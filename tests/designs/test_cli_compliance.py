@@ -50,6 +50,9 @@ def test_cli_config_and_3d(tmp_path, capsys):
         (["--device", "cuda:7"], "device 'cuda:7' is not available here"),
         (["--resume"], "no checkpoint to resume in"),
         (["--checkpoint-every", "-1"], "checkpoint_every = -1: Input should be greater than"),
+        (["--nelx", "200000", "--nely", "100000"], "a 200000 x 100000 grid needs about"),
+        (["--nelx", "600", "--max-memory", "100MB"], "more than the max_memory limit of 95.4"),
+        (["--max-memory", "lots"], "max_memory = 'lots': could not parse"),
     ],
 )
 def test_cli_user_errors(tmp_path, capsys, args, message):

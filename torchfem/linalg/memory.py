@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import functools
 import math
+import numbers
 import os
 from dataclasses import dataclass
 
@@ -247,16 +248,9 @@ def _check_shape(shape, dim) -> tuple[int, ...]:
 
 
 def _positive_int(value, name: str) -> int:
-    if isinstance(value, bool) or not isinstance(value, int) or value < 1:
-        try:
-            import numpy as np
-
-            if isinstance(value, np.integer) and value >= 1:
-                return int(value)
-        except ImportError:  # pragma: no cover
-            pass
+    if isinstance(value, bool) or not isinstance(value, numbers.Integral) or value < 1:
         raise TorchFEMError(f"{name} must be positive integers, got {value!r}")
-    return value
+    return int(value)
 
 
 def _resolve(backend: str, n: int, dim: int, device: str) -> str:

@@ -246,8 +246,8 @@ class Settings(Config):
 
     Attributes
     ----------
-    backend : linear solver (``"auto"``, ``"pardiso"``, ``"splu"``, ``"cg"``, ``"amg"``,
-        ``"multigrid"``, ``"multigrid-csr"``; see ``torchfem.linalg``).
+    backend : linear solver: ``"auto"``, or one of ``torchfem.linalg.available_backends()``
+        (``"pardiso"``, ``"splu"``, ``"pcg"``, ``"amg"``, ``"multigrid"``).
     checkpoint_every : save OUT/checkpoint.pt every this many iterations (0: only when stopped
         by SIGINT/SIGTERM, and at the end); needs an output directory.
     progress : show a progress bar on stderr.

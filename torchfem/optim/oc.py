@@ -41,7 +41,9 @@ def oc_update(x, dc, g, dv, lower, upper, move, *, l1=0.0, l2=1e9, tol=1e-3):
     hi = torch.minimum(upper, x + move)
     g0 = float(g) - float(dv @ x)
     lmid = 0.5 * (l1 + l2)
-    while (l2 - l1) / (l1 + l2) > tol:
+    # written without a division: when every step is bound by the move limit the constraint
+    # decides nothing and the bracket shrinks to 0, where the relative gap is undefined
+    while l2 - l1 > tol * (l1 + l2) and l2 > _TINY:
         lmid = 0.5 * (l2 + l1)
         xnew = torch.maximum(lo, torch.minimum(hi, x * torch.sqrt(ratio / lmid)))
         if g0 + float(dv @ xnew) > 0:
@@ -49,6 +51,9 @@ def oc_update(x, dc, g, dv, lower, upper, move, *, l1=0.0, l2=1e9, tol=1e-3):
         else:
             l2 = lmid
     return xnew, lmid
+
+
+_TINY = 1e-300  # a multiplier below this moves no variable that the move limit lets move
 
 
 class OC(ConstrainedOptimizer):

@@ -32,12 +32,18 @@ from .harmonics import SoftClamp, manifold_harmonics
 class Modes:
     """Free-vibration modes: ``frequencies`` (n,) Hz ascending, ``eigenvalues`` (n,) (rad/s)²,
     ``vectors`` (n_nodes, 3, n) M-orthonormal mode shapes, ``kind`` per mode ("vertical",
-    "other"), rigid-body modes excluded."""
+    "other"), rigid-body modes excluded; ``vertical_share`` (n,) the z share of each mode's
+    kinetic energy, ``even`` (n,) whether it is even about y = 0, and ``stiffness``/``mass``
+    the CSR values of K and M they solve."""
 
     frequencies: torch.Tensor
     eigenvalues: torch.Tensor
     vectors: torch.Tensor
     kind: tuple[str, ...]
+    vertical_share: np.ndarray | None = None
+    even: np.ndarray | None = None
+    stiffness: torch.Tensor | None = None
+    mass: torch.Tensor | None = None
 
 
 class ExtrudedBar:
@@ -215,7 +221,9 @@ class ExtrudedBar:
             e = modal_energies(Wedge15(), x[self.cells], V[self.cells], self.material, lam)
             lam = lam + (e - e.detach())  # value λ, gradient v_iᵀ (dK − λ_i dM) v_i
         freq = torch.sqrt(lam.clamp_min(0)) / (2 * torch.pi)
-        return Modes(freq, lam, V, self._classify(V, M))
+        share, even = self._vertical_shares(V, M)
+        kind = tuple("vertical" if v else "other" for v in (share > 0.5) & even)
+        return Modes(freq, lam, V, kind, share, even, K, M)
 
     def eigenvalues_with_grad(self, alpha: torch.Tensor, modes: Modes, indices) -> torch.Tensor:
         """λ[indices] of ``modes`` (computed at ``alpha``) with their gradient in α attached,
@@ -229,21 +237,66 @@ class ExtrudedBar:
         e = modal_energies(Wedge15(), x[self.cells], U[self.cells], self.material, lam)
         return lam + (e - e.detach())
 
-    def _classify(self, V, M) -> tuple[str, ...]:
-        """ "vertical" for modes dominated by z motion and even about y = 0 (bending in the
-        struck direction, and longitudinal-free); "other" otherwise (torsion, lateral bending,
-        in-plane modes)."""
+    def _vertical_shares(self, V, M) -> tuple[np.ndarray, np.ndarray]:
+        """The z share of each mode's kinetic energy (k,) and whether it is even about y = 0
+        (k,) bool (all True for asymmetric outlines). A mode is "vertical" when z dominates
+        (share > 0.5) and it is even: bending in the struck direction, and longitudinal-free;
+        "other" otherwise (torsion, lateral bending, in-plane modes)."""
         # M = M₁ ⊗ I₃, so the kinetic energy of each component is uᵀ_a M₁ u_a (one matmat)
         M1 = self.assembler.pattern.scipy(M)[::3, ::3]
         u = V.detach().cpu().numpy()  # (n_nodes, 3, k)
         e = np.einsum("nak,nak->ak", u, np.stack([M1 @ u[:, a] for a in range(3)], axis=1))
-        vertical = e[2] > 0.5 * e.sum(0)
+        share = e[2] / e.sum(0)
+        even = np.ones(len(share), dtype=bool)
         if self.node_mirror is not None:
             m = u[self.node_mirror] * np.array([1.0, -1.0, 1.0])[:, None]
             d = u.reshape(-1, u.shape[-1])
             m = m.reshape(d.shape)
-            vertical &= np.linalg.norm(d - m, axis=0) < np.linalg.norm(d + m, axis=0)
-        return tuple("vertical" if v else "other" for v in vertical)
+            even = np.linalg.norm(d - m, axis=0) < np.linalg.norm(d + m, axis=0)
+        return share, even
+
+    def vertical_share_with_grad(self, alpha: torch.Tensor, modes: Modes, j: int) -> torch.Tensor:
+        """z share of mode ``j``'s kinetic energy, z = vᵀM_z v / vᵀMv, with its gradient in α
+        attached (a scalar tensor); ``modes`` computed at ``alpha``, mode j simple.
+
+        The share depends on the mode shape, so its derivative needs the eigenvector's: with
+        v M-normalized, dz = 2 vᵀ(M_z − zM) dv + vᵀ(dM_z − z dM) v, and the component of dv
+        along v drops out. The adjoint w, (K − λM) w = −(M_z − zM) v with vᵀMw = 0 (one bordered
+        sparse solve), turns the first term into 2 wᵀ(dK − λ dM) v, a bilinear modal energy
+        like the one of :func:`modal_energies`. Near a veering of two modes w is dominated by
+        the partner, whose share moves the other way.
+        """
+        import scipy.sparse as sp
+        from scipy.sparse.linalg import splu
+
+        pattern = self.assembler.pattern
+        K, M = pattern.scipy(modes.stiffness), pattern.scipy(modes.mass)
+        v = modes.vectors.detach()[:, :, j].cpu().numpy()  # (n_nodes, 3)
+        lam = float(modes.eigenvalues[j])
+        vf = v.reshape(-1)
+        Mv = M @ vf
+        vz = np.zeros_like(v)
+        vz[:, 2] = v[:, 2]
+        Mzv = M @ vz.reshape(-1)
+        z = float(vf @ Mzv) / float(vf @ Mv)
+        bordered = sp.bmat(
+            [[K - lam * M, sp.csr_matrix(Mv[:, None])], [sp.csr_matrix(Mv[None, :]), None]], "csc"
+        )
+        rhs = np.concatenate([-(Mzv - z * Mv), [0.0]])
+        try:
+            w = splu(bordered).solve(rhs)[:-1].reshape(v.shape)
+        except RuntimeError:
+            raise TorchFEMError(
+                f"mode {j} is repeated: the vertical share of one member has no gradient"
+            ) from None
+        x = self.nodes(alpha)
+        cells = self.cells
+        V = torch.as_tensor(np.stack([v, v], axis=-1)).to(x)[cells]  # (c, a, 3, 2)
+        W = torch.as_tensor(np.stack([w, v], axis=-1)).to(x)[cells]
+        strain, kinetic, kinetic_z = bilinear_energies(Wedge15(), x[cells], V, W, self.material)
+        # pair 0: wᵀ(K − λM)v; pair 1: vᵀ M v and vᵀ M_z v
+        s = 2 * (strain[0] - lam * kinetic[0]) + kinetic_z[1] - z * kinetic[1]
+        return torch.as_tensor(z, dtype=x.dtype) + (s - s.detach())
 
     @cached_property
     def node_mirror(self) -> np.ndarray | None:
@@ -320,6 +373,34 @@ def modal_energies(element, coords, U, material: Isotropic, lam) -> torch.Tensor
     u = torch.einsum("qa,caik->cqik", N, U)
     kinetic = float(material.density) * torch.einsum("cqik,cq->k", u * u, dVm)
     return strain - lam.detach().to(coords) * kinetic
+
+
+def bilinear_energies(element, coords, U, W, material: Isotropic):
+    """Σ_e w_eᵀ K_e u_e, Σ_e w_eᵀ M_e u_e and its z part Σ_e w_{e,z}ᵀ M_e u_{e,z}, each (k,) for
+    the k pairs of fields ``U``, ``W`` (n_cells, n_nodes, 3, k), differentiable in ``coords``
+    (the fields held fixed); the quadrature of :func:`isotropic_stiffness` and
+    :meth:`Element.mass`."""
+    E, nu = float(material.E), float(material.nu)
+    lam_l = E * nu / ((1 + nu) * (1 - 2 * nu))
+    mu = E / (2 * (1 + nu))
+    U, W = U.detach().to(coords), W.detach().to(coords)
+    g, dV, _ = element.gradients(coords)  # (c, q, a, 3), (c, q)
+    Hu = torch.einsum("caik,cqaj->cqkij", U, g)  # (c, q, k, 3, 3)
+    Hw = torch.einsum("caik,cqaj->cqkij", W, g)
+    tr_u = torch.diagonal(Hu, dim1=-2, dim2=-1).sum(-1)
+    tr_w = torch.diagonal(Hw, dim1=-2, dim2=-1).sum(-1)
+    dens = lam_l * tr_u * tr_w
+    dens = dens + mu * ((Hu * Hw.transpose(-1, -2)).sum((-2, -1)) + (Hu * Hw).sum((-2, -1)))
+    strain = torch.einsum("cqk,cq->k", dens, dV)
+    pts, _ = element.rule(element.mass_degree)
+    N = torch.as_tensor(element.shape(pts), dtype=coords.dtype, device=coords.device)
+    _, dVm, _ = element.gradients(coords, degree=element.mass_degree)
+    u = torch.einsum("qa,caik->cqik", N, U)
+    w = torch.einsum("qa,caik->cqik", N, W)
+    rho = float(material.density)
+    kinetic = rho * torch.einsum("cqik,cq->k", u * w, dVm)
+    kinetic_z = rho * torch.einsum("cqk,cq->k", u[:, :, 2] * w[:, :, 2], dVm)
+    return strain, kinetic, kinetic_z
 
 
 def _mirror_map(x: np.ndarray, axis: int = 1) -> np.ndarray | None:

@@ -8,7 +8,8 @@ the subspace projection optimizer and returns a :class:`FrequencyResult`.
 Which modes count (``modes``): ``"vertical"`` keeps bending in the struck direction only — z
 motion dominant and even about the bar's long axis — which is how marimba and glockenspiel
 bars are tuned (torsion and lateral bending are barely excited by a central strike);
-``"all"`` takes every elastic mode in order (paper Fig. 8, the fish).
+``"all"`` takes every elastic mode in order (paper Fig. 8, the fish). With ``"vertical"`` each
+counted mode must also stay clearly vertical (``purity``): see :class:`FrequencyProperties`.
 """
 
 from __future__ import annotations
@@ -60,6 +61,14 @@ class FrequencyProblem:
     method, subspace, tau, tol, max_evals : optimizer settings (tol: relative frequency error).
     start : initial α: ``"zero"`` or ``"random"`` (uniform in ±``start_amplitude`` metres).
     seed : random seed for ``start="random"``.
+    extra_modes : spare modes computed beyond the counted ones (whole clusters, classification).
+    purity : with ``modes="vertical"``, the z share of kinetic energy every counted mode must
+        keep, while the other even modes below the last counted one keep at most 1 − purity
+        (0.5 < purity < 1; 0 turns it off). Bending couples with the bar's first longitudinal
+        mode (the top is flat, the bottom carved); where the two veer, both hybrids sit near a
+        share of 0.5 and the vertical/other split flips between them. The shortfalls join the
+        residuals (:class:`FrequencyProperties`) and steer the optimizer off the veering
+        instead of onto it.
     """
 
     shape: str = "bar"
@@ -88,6 +97,7 @@ class FrequencyProblem:
     start_amplitude: float = 0.002
     seed: int | None = None
     extra_modes: int = 8
+    purity: float = 0.6
 
     def __post_init__(self):
         t = np.asarray(self.targets, dtype=float)
@@ -109,6 +119,10 @@ class FrequencyProblem:
             raise TorchFEMError(f"modes must be 'vertical' or 'all', got {self.modes!r}")
         if self.param not in ("thickness", "cage"):
             raise TorchFEMError(f"param must be 'thickness' or 'cage', got {self.param!r}")
+        if not (self.purity == 0 or 0.5 < self.purity < 1):
+            raise TorchFEMError(
+                f"purity must lie in (0.5, 1), or be 0 to turn it off, got {self.purity!r}"
+            )
         if self.start not in ("zero", "random"):
             raise TorchFEMError(f"start must be 'zero' or 'random', got {self.start!r}")
         if self.shape not in ("bar", "fish", "star") and not Path(self.shape).exists():
@@ -201,7 +215,21 @@ def _mirror_triangulation(pts, tri, poly, h):
 class FrequencyProperties:
     """φ(α): the counted frequencies (Hz) of the bar, with locked pairs as (mean, split).
 
-    Call it with α (m,) to get φ (k,); ``last`` keeps the modes of the latest call.
+    Call it with α (m,) to get φ (k,), or (2k,) with ``purity``: then the k frequencies are
+    followed by one classification shortfall per counted mode (target 0;
+    :meth:`targets_and_scales` gives targets and scales of the whole vector): how far its z share
+    of kinetic energy lies below ``purity``, plus how far the share of any other even mode
+    between it and the previous counted one lies above 1 − ``purity``. ``last`` keeps the modes
+    of the latest call.
+
+    Why: with ``modes="vertical"`` a mode counts when its share z > 0.5. Where a bending mode
+    veers with the first longitudinal mode (they couple because the bar is carved from below
+    only), both hybrids sit near z = 0.5 and the vertical/other split flips between them from
+    one step to the next, so φ jumps; worse, a target beyond the counted branch's turning point
+    drives the optimizer onto that ridge from either side, and it stalls there. The shortfalls
+    are 0 (without gradient) while the split is clear; on a hybrid their exact gradients
+    (:meth:`~designs.frequency.ExtrudedBar.vertical_share_with_grad`) separate the pair. Members
+    of a repeated cluster (basis-dependent shares) are not held.
     """
 
     bar: ExtrudedBar
@@ -209,6 +237,7 @@ class FrequencyProperties:
     modes: str = "vertical"
     lock: tuple = ()
     extra_modes: int = 8
+    purity: float = 0.0
     last: Modes | None = field(default=None, repr=False)
 
     def counted(self, m: Modes) -> torch.Tensor:
@@ -249,13 +278,43 @@ class FrequencyProperties:
         for i, j in self.lock:
             mean, split = 0.5 * (f[i] + f[j]), f[j] - f[i]
             out[i], out[j] = mean, split
+        if self._holds_purity:
+            out += self._shortfalls(alpha, m, idx.tolist(), clusters)
         return torch.stack(out)
 
+    def _shortfalls(self, alpha, m: Modes, counted: list, clusters) -> list:
+        """Per counted mode c_i: max(0, purity − z) of its own share, plus max(0, z − (1 −
+        purity)) of every other even mode between c_{i−1} and c_i (the modes that would take
+        its place if their share crossed 0.5)."""
+        skip = {i for c in clusters for i in c}  # shares of cluster members depend on the basis
+        share, even = m.vertical_share, m.even
+        out, prev = [], -1
+        for c in counted:
+            terms = []
+            if share[c] < self.purity and c not in skip:
+                terms.append(self.purity - self.bar.vertical_share_with_grad(alpha, m, c))
+            for j in range(prev + 1, c):
+                if even[j] and share[j] > 1 - self.purity and j not in skip:
+                    z = self.bar.vertical_share_with_grad(alpha, m, j)
+                    terms.append(z - (1 - self.purity))
+            out.append(torch.stack(terms).sum() if terms else torch.zeros((), dtype=alpha.dtype))
+            prev = c
+        return out
+
+    @property
+    def _holds_purity(self) -> bool:
+        return self.modes == "vertical" and self.purity > 0
+
     def targets_and_scales(self, targets) -> tuple[torch.Tensor, torch.Tensor]:
+        """Targets and scales of φ: the frequencies relative to their targets (a locked pair's
+        split to 0 relative to its pitch), the purity shortfalls to 0 in units of 1."""
         t = torch.as_tensor(targets, dtype=torch.float64).clone()
         s = t.clone()
         for _i, j in self.lock:
             t[j] = 0.0  # the split of a locked pair goes to zero, measured relative to its pitch
+        if self._holds_purity:
+            t = torch.cat([t, torch.zeros(len(t), dtype=t.dtype)])
+            s = torch.cat([s, torch.ones(len(s), dtype=s.dtype)])
         return t, s
 
 
@@ -263,7 +322,7 @@ def frequency_properties(problem: FrequencyProblem, bar: ExtrudedBar | None = No
     """The property function φ(α) of a problem (and the bar it uses)."""
     bar = build_bar(problem) if bar is None else bar
     return FrequencyProperties(
-        bar, len(problem.targets), problem.modes, problem.lock, problem.extra_modes
+        bar, len(problem.targets), problem.modes, problem.lock, problem.extra_modes, problem.purity
     )
 
 

@@ -75,19 +75,21 @@ def test_soft_clamp_bounds_slope_and_inverse():
 
 
 def test_frequency_gradient_matches_finite_differences():
-    """∂φ/∂α through assembly and the eigen-solve, against central differences."""
+    """∂φ/∂α through assembly and the eigen-solve, against central differences (the two
+    frequencies; the classification shortfalls that follow them are 0 on this bar)."""
     p = FrequencyProblem(
         length=0.2, width=0.04, mesh_size=0.02, n_harmonics=3, targets=(600.0, 2000.0)
     )
     props = frequency_properties(p)
     a = torch.tensor([3e-4, -2e-4, 1e-4], requires_grad=True)
     phi = props(a)
+    assert phi.shape == (4,) and (phi[2:] == 0).all()
     J = torch.stack([torch.autograd.grad(phi[i], a, retain_graph=True)[0] for i in range(2)])
     eps = 1e-6
     for j in range(3):
         e = torch.zeros(3)
         e[j] = eps
-        fd = (props(a.detach() + e) - props(a.detach() - e)) / (2 * eps)
+        fd = (props(a.detach() + e) - props(a.detach() - e))[:2] / (2 * eps)
         torch.testing.assert_close(
             J[:, j], fd, rtol=1e-5, atol=1e-6 * float(phi.detach().abs().max())
         )

@@ -246,8 +246,9 @@ class Settings(Config):
 
     Attributes
     ----------
-    backend : linear solver: ``"auto"``, or one of ``torchfem.linalg.available_backends()``
-        (``"pardiso"``, ``"splu"``, ``"pcg"``, ``"amg"``, ``"multigrid"``).
+    backend : linear solver: ``"auto"``, or one of ``torchfem.linalg.backend_names()``
+        (``"pardiso"``, ``"splu"``, ``"pcg"``, ``"amg"``, ``"multigrid"``; those that load here:
+        ``available_backends()``).
     checkpoint_every : save OUT/checkpoint.pt every this many iterations (0: only when stopped
         by SIGINT/SIGTERM, and at the end); needs an output directory.
     progress : show a progress bar on stderr.
@@ -263,8 +264,8 @@ class Settings(Config):
     max_memory: ByteSize | None = None
 
     def check(self) -> None:
-        from torchfem.linalg import available_backends
+        from torchfem.linalg import backend_names
 
-        names = ["auto", *available_backends()]
+        names = ["auto", *backend_names()]  # whether it loads here is checked when it runs
         if self.backend not in names:
             raise TorchFEMError(f"backend = {self.backend!r}: choose one of {', '.join(names)}")

@@ -85,9 +85,9 @@ class Settings(Config):
     stl: bool = False
 
     def check(self) -> None:
-        from torchfem.linalg import available_backends
+        from torchfem.linalg import backend_names
 
-        names = ["default", *available_backends()]
+        names = ["default", *backend_names()]  # whether it loads here is checked when it runs
         if self.backend not in names:
             raise TorchFEMError(f"backend = {self.backend!r}: choose one of {', '.join(names)}")
         if self.palette is not None and len(self.palette) == 0:

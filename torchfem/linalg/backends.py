@@ -47,6 +47,12 @@ def available_backends() -> list[str]:
     return [name for name in _BACKENDS if _load_error(name) is None]
 
 
+def backend_names() -> list[str]:
+    """Every registered backend name, whether or not its library loads here (cheap: loads
+    nothing; for validating a name before :func:`available_backends` is needed)."""
+    return list(_BACKENDS)
+
+
 def _mkl_pardiso():
     from .pardiso import _mkl
 

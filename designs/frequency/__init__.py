@@ -2,10 +2,11 @@
 cut from plate, tuned by their thickness or a deformation cage, and bells tuned by their wall
 (the offset-surface model), with the subspace projection optimizer."""
 
+from torchfem.harmonics import SoftClamp, cotangent_laplacian, manifold_harmonics
+
 from .bar import ExtrudedBar, Modes
 from .bell import BellProblem, OffsetSolid, bell_surface, build_bell, rim_amplitudes, run_bell
 from .cage import CageBar, make_cage, mean_value_coordinates
-from .harmonics import SoftClamp, cotangent_laplacian, manifold_harmonics
 from .outline import fish, read_outline, rectangle, rectangle_mesh, star, triangulate
 from .problem import (
     ALUMINIUM,

@@ -13,7 +13,6 @@ core eigen-solve.
 
 from __future__ import annotations
 
-import warnings
 from dataclasses import dataclass
 from functools import cached_property
 
@@ -21,11 +20,11 @@ import numpy as np
 import torch
 
 from torchfem.assembly import Assembler
-from torchfem.elements import Wedge15
+from torchfem.elements import Wedge15, bilinear_energies, isotropic_stiffness, modal_energies
 from torchfem.errors import TorchFEMError
+from torchfem.harmonics import SoftClamp, manifold_harmonics
+from torchfem.linalg import eigsh
 from torchfem.materials import Isotropic
-
-from .harmonics import SoftClamp, manifold_harmonics
 
 
 @dataclass(frozen=True)
@@ -206,11 +205,15 @@ class ExtrudedBar:
         # so that their residuals are measured against a meaningful scale
         dK, dM = pattern.diagonal(K), pattern.diagonal(M)
         sigma = -1e-5 * float((dK / dM).max())
-        # ARPACK at machine precision (tol=0): a looser tol saves ~20 % of the iterations
-        # but lets Lanczos miss one member of a degenerate pair (seen on the bells)
-        # M = M₁ ⊗ I₃ (the wedge mass ρ∫NᵀN per component): ARPACK's ~4 M-products per solve
-        # then cost a ninth of the memory traffic (0.25 s of ~1 s per eigen-solve at 7k dofs)
-        pairs = _eigsh_whole_clusters(pattern, K, M, n + 6, sigma)
+        # ARPACK at machine precision (tol=0): a looser tol lets Lanczos miss one member of a
+        # degenerate pair (seen on the bells). M = M₁ ⊗ I₃ (the wedge mass ρ∫NᵀN per
+        # component), so ARPACK's M-products use the 9× smaller M₁ (mass_block=3). A trailing
+        # cluster cut by the count is dropped (mode pairs of symmetric bars and bells): every
+        # returned cluster is whole and its mean exact; the counted modes sit well below the
+        # spares at the end (extra_modes), and a caller left with too few says so.
+        pairs = eigsh(
+            pattern, K, M, n + 6, sigma=sigma, backend="splu", mass_block=3, cut_cluster="drop"
+        )
         lam = pairs.eigenvalues[6:]
         if len(lam) == 0:
             raise TorchFEMError(f"no whole cluster of elastic modes among the first {n}: ask more")
@@ -329,80 +332,6 @@ class ExtrudedBar:
         return Wedge15().volume(x[self.cells]).sum()
 
 
-def isotropic_stiffness(element, coords: torch.Tensor, material: Isotropic) -> torch.Tensor:
-    """Element stiffness matrices (n_cells, 3k, 3k) of an isotropic material from the shape
-    gradients directly, K_aibj = ∫ λ g_ai g_bj + μ g_aj g_bi + μ δ_ij g_a·g_b dV.
-
-    Equal to :meth:`Element.stiffness` with the isotropic Voigt tensor, without forming B
-    matrices: several times faster forward and backward.
-    """
-    E, nu = float(material.E), float(material.nu)
-    lam = E * nu / ((1 + nu) * (1 - 2 * nu))
-    mu = E / (2 * (1 + nu))
-    g, dV, _ = element.gradients(coords)  # (c, q, a, 3), (c, q)
-    gw = g * dV[..., None, None]
-    K = lam * torch.einsum("cqai,cqbj->caibj", gw, g)
-    K = K + mu * torch.einsum("cqaj,cqbi->caibj", gw, g)
-    dots = torch.einsum("cqak,cqbk->cab", gw, g)
-    eye = torch.eye(3, dtype=g.dtype, device=g.device)
-    K = K + mu * dots[:, :, None, :, None] * eye[None, None, :, None, :]
-    n = coords.shape[1] * 3
-    return K.reshape(len(coords), n, n)
-
-
-def modal_energies(element, coords, U, material: Isotropic, lam) -> torch.Tensor:
-    """Σ_e u_eᵀ (K_e − λ M_e) u_e per mode, (k,), differentiable in ``coords`` (the modes
-    ``U`` (n_cells, n_nodes, 3, k) and ``lam`` (k,) held fixed).
-
-    The strain energy density is λ_L tr(H)² + μ (tr(H²) + tr(H Hᵀ)) with H = ∂u/∂x, the same
-    quadrature as :func:`isotropic_stiffness`; the kinetic term ρ |N u|² uses the mass rule of
-    :meth:`Element.mass`. At the eigenpair the value is 0 and the gradient is ∂λ/∂coords.
-    """
-    E, nu = float(material.E), float(material.nu)
-    lam_l = E * nu / ((1 + nu) * (1 - 2 * nu))
-    mu = E / (2 * (1 + nu))
-    U = U.detach().to(coords)
-    g, dV, _ = element.gradients(coords)  # (c, q, a, 3), (c, q)
-    H = torch.einsum("caik,cqaj->cqkij", U, g)  # (c, q, k, 3, 3)
-    tr = torch.diagonal(H, dim1=-2, dim2=-1).sum(-1)
-    dens = lam_l * tr**2 + mu * ((H * H.transpose(-1, -2)).sum((-2, -1)) + (H * H).sum((-2, -1)))
-    strain = torch.einsum("cqk,cq->k", dens, dV)
-    pts, _ = element.rule(element.mass_degree)
-    N = torch.as_tensor(element.shape(pts), dtype=coords.dtype, device=coords.device)
-    _, dVm, _ = element.gradients(coords, degree=element.mass_degree)
-    u = torch.einsum("qa,caik->cqik", N, U)
-    kinetic = float(material.density) * torch.einsum("cqik,cq->k", u * u, dVm)
-    return strain - lam.detach().to(coords) * kinetic
-
-
-def bilinear_energies(element, coords, U, W, material: Isotropic):
-    """Σ_e w_eᵀ K_e u_e, Σ_e w_eᵀ M_e u_e and its z part Σ_e w_{e,z}ᵀ M_e u_{e,z}, each (k,) for
-    the k pairs of fields ``U``, ``W`` (n_cells, n_nodes, 3, k), differentiable in ``coords``
-    (the fields held fixed); the quadrature of :func:`isotropic_stiffness` and
-    :meth:`Element.mass`."""
-    E, nu = float(material.E), float(material.nu)
-    lam_l = E * nu / ((1 + nu) * (1 - 2 * nu))
-    mu = E / (2 * (1 + nu))
-    U, W = U.detach().to(coords), W.detach().to(coords)
-    g, dV, _ = element.gradients(coords)  # (c, q, a, 3), (c, q)
-    Hu = torch.einsum("caik,cqaj->cqkij", U, g)  # (c, q, k, 3, 3)
-    Hw = torch.einsum("caik,cqaj->cqkij", W, g)
-    tr_u = torch.diagonal(Hu, dim1=-2, dim2=-1).sum(-1)
-    tr_w = torch.diagonal(Hw, dim1=-2, dim2=-1).sum(-1)
-    dens = lam_l * tr_u * tr_w
-    dens = dens + mu * ((Hu * Hw.transpose(-1, -2)).sum((-2, -1)) + (Hu * Hw).sum((-2, -1)))
-    strain = torch.einsum("cqk,cq->k", dens, dV)
-    pts, _ = element.rule(element.mass_degree)
-    N = torch.as_tensor(element.shape(pts), dtype=coords.dtype, device=coords.device)
-    _, dVm, _ = element.gradients(coords, degree=element.mass_degree)
-    u = torch.einsum("qa,caik->cqik", N, U)
-    w = torch.einsum("qa,caik->cqik", N, W)
-    rho = float(material.density)
-    kinetic = rho * torch.einsum("cqik,cq->k", u * w, dVm)
-    kinetic_z = rho * torch.einsum("cqk,cq->k", u[:, :, 2] * w[:, :, 2], dVm)
-    return strain, kinetic, kinetic_z
-
-
 def _mirror_map(x: np.ndarray, axis: int = 1) -> np.ndarray | None:
     """For each point, the index of its mirror image about coordinate ``axis`` = 0, or None."""
     from scipy.spatial import cKDTree
@@ -415,30 +344,3 @@ def _mirror_map(x: np.ndarray, axis: int = 1) -> np.ndarray | None:
     if d.max() > 1e-9 * scale:
         return None
     return idx
-
-
-def _eigsh_whole_clusters(pattern, K, M, k, sigma):
-    """``eigsh`` for the bar models, which handle repeated eigenvalues themselves: a trailing
-    cluster that continues beyond the k requested (mode pairs of symmetric bars and bells) is
-    dropped, so every returned cluster is whole and its mean exact, instead of warning. The
-    counted modes sit well below the spares at the end (``extra_modes``), and a caller left with
-    too few modes says so."""
-    from torchfem.linalg.eigen import ClusterCutWarning, Eigenpairs, eigenvalue_clusters, eigsh
-
-    with warnings.catch_warnings(record=True) as caught:
-        warnings.simplefilter("always", ClusterCutWarning)
-        pairs = eigsh(pattern, K, M, k, sigma=sigma, backend="splu", mass_block=3)
-    cut = False
-    for w in caught:  # pass on every other warning unchanged
-        if issubclass(w.category, ClusterCutWarning):
-            cut = True
-        else:
-            warnings.warn_explicit(w.message, w.category, w.filename, w.lineno)
-    if not cut:
-        return pairs
-    stop = k - 1  # the last eigenvalue's partners lie beyond k
-    for group in eigenvalue_clusters(pairs.eigenvalues.detach()):
-        if k - 1 in group:
-            stop = group[0]
-    keep = slice(0, stop)
-    return Eigenpairs(pairs.eigenvalues[keep], pairs.eigenvectors[:, keep])

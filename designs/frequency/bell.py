@@ -22,10 +22,10 @@ import numpy as np
 import torch
 
 from torchfem.errors import TorchFEMError
+from torchfem.harmonics import SoftClamp, manifold_harmonics
 from torchfem.materials import Isotropic
 
 from .bar import ExtrudedBar
-from .harmonics import SoftClamp, manifold_harmonics
 
 #: Bell bronze (80 % Cu, 20 % Sn): E = 105 GPa, ν = 0.34, ρ = 8600 kg/m³.
 BRONZE = {"E": 105e9, "nu": 0.34, "density": 8600.0}

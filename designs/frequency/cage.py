@@ -20,10 +20,10 @@ import numpy as np
 import torch
 
 from torchfem.errors import TorchFEMError
+from torchfem.harmonics import SoftClamp
 from torchfem.materials import Isotropic
 
 from .bar import ExtrudedBar, _mirror_map
-from .harmonics import SoftClamp
 
 
 def mean_value_coordinates(points, cage) -> torch.Tensor:

@@ -14,8 +14,8 @@ from __future__ import annotations
 import numpy as np
 import torch
 
-from designs.frequency.harmonics import SoftClamp, manifold_harmonics
 from torchfem.errors import TorchFEMError
+from torchfem.harmonics import SoftClamp, manifold_harmonics
 from torchfem.quantities import surface_mass_properties
 
 

@@ -5,8 +5,7 @@ import pytest
 import torch
 
 from designs.frequency.bar import ExtrudedBar
-from designs.frequency.harmonics import SoftClamp, cotangent_laplacian, manifold_harmonics
-from designs.frequency.outline import fish, rectangle_mesh, triangulate
+from designs.frequency.outline import rectangle_mesh
 from designs.frequency.problem import FrequencyProblem, build_bar, frequency_properties, run
 from torchfem.errors import TorchFEMError
 from torchfem.materials import Isotropic
@@ -36,42 +35,10 @@ def test_uniform_bar_matches_beam_theory():
     np.testing.assert_allclose(-rel, shear, rtol=0.35)
 
 
-def test_cotangent_laplacian_reproduces_linear_functions():
-    pts, tri = triangulate(fish(0.2), 0.02)
-    L, areas = cotangent_laplacian(pts, tri)
-    assert areas.sum() == pytest.approx(_area(pts, tri), rel=1e-12)
-    interior = np.setdiff1d(np.arange(len(pts)), _boundary_vertices(tri))
-    for f in (pts[:, 0], 2 * pts[:, 1] - pts[:, 0]):
-        assert np.abs((L @ f)[interior]).max() < 1e-12
-    G = manifold_harmonics(pts, tri, 6)
-    np.testing.assert_allclose(G[:, 0], 1.0, atol=1e-8)  # the constant comes first
-    gram = G.T @ (areas[:, None] * G)
-    assert np.abs(gram - np.diag(np.diag(gram))).max() < 1e-8 * np.abs(gram).max()
-
-
 def _area(pts, tri):
     p = pts[tri]
     u, v = p[:, 1] - p[:, 0], p[:, 2] - p[:, 0]
     return 0.5 * np.abs(u[:, 0] * v[:, 1] - u[:, 1] * v[:, 0]).sum()
-
-
-def _boundary_vertices(tri):
-    e = np.sort(np.concatenate([tri[:, [0, 1]], tri[:, [1, 2]], tri[:, [2, 0]]]), axis=1)
-    u, c = np.unique(e, axis=0, return_counts=True)
-    return np.unique(u[c == 1])
-
-
-def test_soft_clamp_bounds_slope_and_inverse():
-    c = SoftClamp(0.002, 0.01)
-    y = c(torch.linspace(-1, 1, 101))
-    assert float(y.min()) > 0.002 and float(y.max()) < 0.01
-    t = torch.tensor(0.006, requires_grad=True)
-    (slope,) = torch.autograd.grad(c(t), t)
-    assert float(slope) == pytest.approx(1.0)
-    v = torch.tensor([0.0025, 0.006, 0.0099])
-    torch.testing.assert_close(c(c.inverse(v)), v)
-    with pytest.raises(TorchFEMError):
-        c.inverse(torch.tensor([0.02]))
 
 
 def test_frequency_gradient_matches_finite_differences():

@@ -6,10 +6,10 @@ import torch
 
 from designs.frequency.bar import ExtrudedBar
 from designs.frequency.cage import CageBar, make_cage, mean_value_coordinates
-from designs.frequency.harmonics import SoftClamp
 from designs.frequency.outline import fish, rectangle, rectangle_mesh, star, triangulate
 from designs.frequency.problem import FrequencyProblem, build_bar, frequency_properties, run
 from torchfem.errors import TorchFEMError
+from torchfem.harmonics import SoftClamp
 from torchfem.materials import Isotropic
 
 ALU = Isotropic(69e9, 0.33, 2700.0)

@@ -1,10 +1,12 @@
 """Element families, batched over cells.
 
-:func:`element_for` maps a meshio cell type name to its element.
+:func:`element_for` maps a meshio cell type name to its element; :mod:`.isotropic` holds the
+isotropic fast paths (stiffness and modal energies from shape gradients, no B matrices).
 """
 
 from .base import Element
 from .hexa import Hexa8
+from .isotropic import bilinear_energies, isotropic_stiffness, modal_energies
 from .quad import Line2, Quad4
 from .surface import Line3, Quad8, Tri3, Tri6
 from .tetra import Tetra4, Tetra10
@@ -61,7 +63,10 @@ __all__ = [
     "Tri6",
     "Wedge15",
     "Wedge6",
+    "bilinear_energies",
     "cell_type_for",
     "element_for",
+    "isotropic_stiffness",
+    "modal_energies",
     "register",
 ]

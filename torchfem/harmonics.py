@@ -1,9 +1,25 @@
-"""Manifold harmonics of triangle meshes and the soft clamp of the constraint mapping.
+"""Manifold harmonics of triangle meshes and the soft clamp: a bounded, smooth parameterization
+of offset fields on a surface.
 
-The offsets (wall or plate thickness changes) that the shape optimizations move are spanned by
-the first m eigenvectors of the cotangent Laplace–Beltrami operator (Vallet & Lévy 2008):
-smooth, ordered by spatial frequency, and orthonormal. :class:`SoftClamp` is the arctan mapping of
-Musialski et al. 2016 §5.3 that keeps an offset inside [lower, upper] by construction.
+Offsets (wall or plate thickness per vertex) are spanned by the first m eigenvectors of the
+cotangent Laplace–Beltrami operator (Vallet & Lévy 2008): smooth, ordered by spatial frequency,
+and orthonormal, so a few coefficients describe a smooth field. :class:`SoftClamp` is the arctan
+constraint mapping of Musialski et al. 2016 (§5.3) that keeps the field inside [lower, upper]
+by construction, so an optimizer of the coefficients needs no bound constraints. Both serve
+every design that moves an offset surface (bars, bells, hollowed shapes).
+
+Example
+-------
+>>> import numpy as np
+>>> from torchfem.harmonics import manifold_harmonics
+>>> x, y = np.meshgrid(np.linspace(0, 1, 6), np.linspace(0, 1, 6))
+>>> points = np.column_stack([x.ravel(), y.ravel()])
+>>> i = np.arange(36).reshape(6, 6)[:-1, :-1].ravel()
+>>> lower, upper = np.column_stack([i, i + 1, i + 7]), np.column_stack([i, i + 7, i + 6])
+>>> faces = np.concatenate([lower, upper])
+>>> G = manifold_harmonics(points, faces, 4)
+>>> G.shape, bool(np.allclose(G[:, 0], 1.0))
+((36, 4), True)
 """
 
 from __future__ import annotations
@@ -12,7 +28,9 @@ import numpy as np
 import scipy.sparse as sp
 import torch
 
-from torchfem.errors import TorchFEMError
+from .errors import TorchFEMError
+
+__all__ = ["SoftClamp", "cotangent_laplacian", "manifold_harmonics"]
 
 
 def cotangent_laplacian(vertices: np.ndarray, faces: np.ndarray):
@@ -73,12 +91,11 @@ def manifold_harmonics(vertices: np.ndarray, faces: np.ndarray, m: int) -> np.nd
     order = np.argsort(lam)
     phi = phi[:, order]
     phi = phi / np.sqrt((phi**2).mean(0))
-    # Deterministic signs: positive against w = 1 + 0.1 ξ (ξ a fixed random vector), the
-    # positive mean as before where that dominates. The mean alone is no reference: on a
-    # mirror-symmetric mesh every harmonic odd about the mirror sums to round-off (31 of the
-    # bar's first 64 even ones), so its sign followed the eigen-solver's last bits (scipy
-    # 1.17's C port of ARPACK flipped 35 of the bar's first 128: the same random α became
-    # another bar). ξ projects on every unit-RMS harmonic with a size of order √n.
+    # Deterministic signs: positive against w = 1 + 0.1 ξ (ξ a fixed random vector; where the
+    # mean dominates, that is the sign of the mean). The mean alone is no reference: on a
+    # mirror-symmetric mesh every harmonic odd about the mirror sums to round-off, so its sign
+    # would follow the eigen-solver's last bits and one α would describe different shapes on
+    # different ARPACK builds. ξ projects on every unit-RMS harmonic with a size of order √n.
     w = 1.0 + 0.1 * np.random.default_rng(20161205).standard_normal(n)
     phi *= np.where(w @ phi < 0, -1.0, 1.0)
     return phi
@@ -87,8 +104,9 @@ def manifold_harmonics(vertices: np.ndarray, faces: np.ndarray, m: int) -> np.nd
 class SoftClamp:
     """δ' = o + (w/π) atan(π (δ − o)/w) with o = (lower + upper)/2, w = upper − lower.
 
-    Maps ℝ into (lower, upper) with slope 1 at the centre (paper §5.3 writes atan(δ − o); the
-    π/w scaling makes it unit-consistent and the identity to first order at the centre).
+    Maps ℝ into (lower, upper) with slope 1 at the centre (Musialski et al. 2016, §5.3, write
+    atan(δ − o); the π/w scaling makes it unit-consistent and the identity to first order at
+    the centre).
     ``lower``/``upper`` are floats or per-entry tensors.
     """
 

@@ -1,7 +1,8 @@
 """The local step methods of :func:`~torchfem.optim.subspace.minimize_properties`:
 Levenberg–Marquardt and BFGS on a least-squares or general objective of properties φ, taken in
 the full space or in a subspace, with the evaluations of φ and its Jacobian counted the way
-Musialski et al. (2016) count them.
+Musialski et al. (2016) count them; the checks of the optimizer's options, the inner loop's view
+of a subspace and the transport of BFGS curvature from one subspace to the next.
 """
 
 from __future__ import annotations
@@ -152,108 +153,234 @@ def _eval(ev, state, x, space):
 
 
 def _lm(state, ev, obj, tol, gtol, max_evals, space, tau, max_steps):
-    """Levenberg–Marquardt: scaled-identity damping in the full space, Marquardt's diagonal
-    scaling in subspaces; steps until a stop reason."""
+    """Levenberg–Marquardt steps until a stop reason (at most ``max_steps``), the damping
+    starting from μ = 1e-3."""
     mu = 1e-3
     for _ in range(max_steps):
-        why = state.done(tol, gtol)
+        why, mu = _lm_step(state, ev, obj, tol, gtol, max_evals, space, tau, mu)
         if why:
             return why
-        if tau is not None and diagonal_dominance(state.J, state.active) < tau:
-            return "decorrelated"
-        r = obj.residuals(state.phi)
-        Jr = (obj.weights.sqrt() / obj.scales)[:, None] * state.J
-        A = Jr.T @ Jr
-        g = Jr.T @ r
-        d = torch.diagonal(A).clone()
-        if space == "full":
-            # Levenberg's damping μ·mean(diag A)·I (as MATLAB's lsqnonlin): in an
-            # underdetermined space it tends to the least-norm Gauss–Newton step, where
-            # Marquardt's diag(A) would let insensitive parameters take huge steps
-            d = torch.full_like(d, float(d.mean()) + 1e-300)
-        else:
-            # in a subspace every β_i steers one property: Marquardt's scaling by diag(GᵀG)
-            d = d.clamp_min(1e-9 * float(d.max()) + 1e-300)
-        while True:
-            if ev.n_full + ev.n_sub >= max_evals:
-                return "budget"
-            step = -torch.linalg.solve(A + mu * torch.diag(d), g)
-            x_new = state.x + step
-            phi, J = _eval(ev, state, x_new, space)
-            f_new = math.inf if J is None else obj.value_and_grad(phi)[0]
-            if f_new < state.f:
-                state.accept(x_new, phi, J, f_new, obj.value_and_grad(phi)[1], space)
-                mu = max(mu / 3.0, 1e-12)
-                break
-            mu *= 4.0
-            if mu > 1e12:
-                return "stalled"
-            if float(step.norm()) <= 1e-14 * (1.0 + float(state.x.norm())):
-                return "stalled"
     return "steps"
 
 
+def _lm_step(state, ev, obj, tol, gtol, max_evals, space, tau, mu):
+    """One Levenberg–Marquardt step: scaled-identity damping in the full space, Marquardt's
+    diagonal scaling in subspaces; μ shrinks after an accepted step and grows after each
+    rejected trial. Returns (stop reason or None after an accepted step, the new μ)."""
+    why = state.done(tol, gtol)
+    if why:
+        return why, mu
+    if tau is not None and diagonal_dominance(state.J, state.active) < tau:
+        return "decorrelated", mu
+    r = obj.residuals(state.phi)
+    Jr = (obj.weights.sqrt() / obj.scales)[:, None] * state.J
+    A = Jr.T @ Jr
+    g = Jr.T @ r
+    d = torch.diagonal(A).clone()
+    if space == "full":
+        # Levenberg's damping μ·mean(diag A)·I (as MATLAB's lsqnonlin): in an underdetermined
+        # space it tends to the least-norm Gauss–Newton step, where Marquardt's diag(A) would
+        # let insensitive parameters take huge steps
+        d = torch.full_like(d, float(d.mean()) + 1e-300)
+    else:
+        # in a subspace every β_i steers one property: Marquardt's scaling by diag(GᵀG)
+        d = d.clamp_min(1e-9 * float(d.max()) + 1e-300)
+    while True:
+        if ev.n_full + ev.n_sub >= max_evals:
+            return "budget", mu
+        step = -torch.linalg.solve(A + mu * torch.diag(d), g)
+        x_new = state.x + step
+        phi, J = _eval(ev, state, x_new, space)
+        f_new = math.inf if J is None else obj.value_and_grad(phi)[0]
+        if f_new < state.f:
+            state.accept(x_new, phi, J, f_new, obj.value_and_grad(phi)[1], space)
+            return None, max(mu / 3.0, 1e-12)
+        mu *= 4.0
+        if mu > 1e12:
+            return "stalled", mu
+        if float(step.norm()) <= 1e-14 * (1.0 + float(state.x.norm())):
+            return "stalled", mu
+
+
+class _BfgsMemory:
+    """What BFGS carries from one step to the next: the inverse Hessian ``H`` (None: a scaled
+    identity at the next step), whether it is still the initial guess (``first``) and the
+    gradient ``g`` at the current point."""
+
+    def __init__(self, state, H=None):
+        self.H = H
+        self.first = H is None
+        self.g = state.J.T @ state.df
+
+    def state_dict(self) -> dict:
+        return {"H": _clone(self.H), "first": self.first, "g": self.g.clone()}
+
+    def load_state_dict(self, saved: dict) -> None:
+        self.H, self.first, self.g = _clone(saved["H"]), bool(saved["first"]), saved["g"].clone()
+
+
+def _clone(t):
+    return None if t is None else t.clone()
+
+
 def _bfgs(state, ev, obj, tol, gtol, max_evals, space, tau, max_steps):
-    """BFGS on the inverse Hessian with Armijo backtracking. The start is ``state.H`` when set
-    (the curvature carried over from the previous subspace), else a scaled identity whose first
-    step changes f by a fraction of its value (the usual Nocedal–Wright start); the final
-    inverse Hessian is left in ``state.H``."""
-    n = len(state.x)
-    H = getattr(state, "H", None)
-    first = H is None
-    g = state.J.T @ state.df
+    """BFGS on the inverse Hessian with Armijo backtracking, at most ``max_steps`` steps. The
+    start is ``state.H`` when set (the curvature carried over from the previous subspace),
+    else a scaled identity whose first step changes f by a fraction of its value (the usual
+    Nocedal–Wright start); the final inverse Hessian is left in ``state.H``."""
+    memory = _BfgsMemory(state, getattr(state, "H", None))
     why = None
     for _ in range(max_steps):
-        why = state.done(tol, gtol)
+        why = _bfgs_step(state, memory, ev, obj, tol, gtol, max_evals, space, tau)
         if why:
             break
-        if tau is not None and diagonal_dominance(state.J, state.active) < tau:
-            why = "decorrelated"
-            break
-        if H is None:
-            first = True
-            gn = float(g.norm())
-            H = torch.eye(n, dtype=g.dtype, device=g.device) * (
-                min(1.0, max(abs(state.f), 1e-12) / max(gn * gn, 1e-300))
-            )
-        p = -H @ g
-        slope = float(g @ p)
-        if slope >= 0:  # not a descent direction: restart with steepest descent
-            H = None
-            p, slope = -g, -float(g @ g)
-        a = 1.0
-        while True:
-            if ev.n_full + ev.n_sub >= max_evals:
-                why = "budget"
-                break
-            x_new = state.x + a * p
-            phi, J = _eval(ev, state, x_new, space)
-            f_new = math.inf if J is None else obj.value_and_grad(phi)[0]
-            if f_new <= state.f + 1e-4 * a * slope:
-                break
-            a *= 0.3
-            if a < 1e-10:
-                why = "stalled"
-                break
-        if why:
-            break
-        df = obj.value_and_grad(phi)[1]
-        g_new = J.T @ df
-        sk, yk = x_new - state.x, g_new - g
-        sy = float(sk @ yk)
-        if sy > 1e-12 * float(sk.norm() * yk.norm()):
-            if first or H is None:  # rescale the initial guess by the observed curvature
-                H = torch.eye(n, dtype=g.dtype, device=g.device) * (sy / float(yk @ yk))
-                first = False
-            rho = 1.0 / sy
-            I = torch.eye(n, dtype=g.dtype, device=g.device)
-            V = I - rho * torch.outer(sk, yk)
-            H = V @ H @ V.T + rho * torch.outer(sk, sk)
-        f_old = state.f
-        state.accept(x_new, phi, J, f_new, df, space)
-        g = g_new
-        if space == "full" and obj.user is not None and f_old - f_new <= tol * abs(f_old):
-            why = "tolerance"  # the function tolerance of a general objective, per step
-            break
-    state.H = H
+    state.H = memory.H
     return why or "steps"
+
+
+def _bfgs_step(state, memory, ev, obj, tol, gtol, max_evals, space, tau):
+    """One BFGS step from ``state`` with the curvature in ``memory`` (updated in place);
+    returns a stop reason, or None after an accepted step."""
+    why = state.done(tol, gtol)
+    if why:
+        return why
+    if tau is not None and diagonal_dominance(state.J, state.active) < tau:
+        return "decorrelated"
+    n, g = len(state.x), memory.g
+    if memory.H is None:
+        memory.first = True
+        gn = float(g.norm())
+        memory.H = torch.eye(n, dtype=g.dtype, device=g.device) * (
+            min(1.0, max(abs(state.f), 1e-12) / max(gn * gn, 1e-300))
+        )
+    p = -memory.H @ g
+    slope = float(g @ p)
+    if slope >= 0:  # not a descent direction: restart with steepest descent
+        memory.H = None
+        p, slope = -g, -float(g @ g)
+    a = 1.0
+    while True:
+        if ev.n_full + ev.n_sub >= max_evals:
+            return "budget"
+        x_new = state.x + a * p
+        phi, J = _eval(ev, state, x_new, space)
+        f_new = math.inf if J is None else obj.value_and_grad(phi)[0]
+        if f_new <= state.f + 1e-4 * a * slope:
+            break
+        a *= 0.3
+        if a < 1e-10:
+            return "stalled"
+    df = obj.value_and_grad(phi)[1]
+    g_new = J.T @ df
+    sk, yk = x_new - state.x, g_new - g
+    sy = float(sk @ yk)
+    if sy > 1e-12 * float(sk.norm() * yk.norm()):
+        if memory.first or memory.H is None:  # rescale the initial guess by the curvature seen
+            memory.H = torch.eye(n, dtype=g.dtype, device=g.device) * (sy / float(yk @ yk))
+            memory.first = False
+        rho = 1.0 / sy
+        I = torch.eye(n, dtype=g.dtype, device=g.device)
+        V = I - rho * torch.outer(sk, yk)
+        memory.H = V @ memory.H @ V.T + rho * torch.outer(sk, sk)
+    f_old = state.f
+    state.accept(x_new, phi, J, f_new, df, space)
+    memory.g = g_new
+    if space == "full" and obj.user is not None and f_old - f_new <= tol * abs(f_old):
+        return "tolerance"  # the function tolerance of a general objective, per step
+    return None
+
+
+def _start(x0, method, tau, targets, objective) -> torch.Tensor:
+    """The start point (m,) of :func:`minimize_properties`, after checking its options."""
+    if method not in ("lm", "qn"):
+        raise TorchFEMError(f"method must be 'lm' or 'qn', got {method!r}")
+    if not 0.0 < tau < 1.0:
+        raise TorchFEMError(f"tau must be in (0, 1), got {tau}")
+    x = torch.as_tensor(x0).detach().clone()
+    if not torch.is_floating_point(x):
+        x = x.double()
+    if x.dim() != 1:
+        raise TorchFEMError(f"x0 must be a 1-D tensor (m,), got shape {tuple(x.shape)}")
+    if objective is None and targets is None:
+        raise TorchFEMError("give targets (least squares) or an objective function of φ")
+    if objective is not None and method == "lm":
+        raise TorchFEMError("Levenberg–Marquardt needs a least-squares objective: use method='qn'")
+    return x
+
+
+def _objective(k, targets, weights, scales, objective, opts) -> _Objective:
+    """The objective of :func:`minimize_properties` for k properties, its inputs checked."""
+    tgt = torch.zeros(k, **opts) if targets is None else torch.as_tensor(targets, **opts)
+    if tgt.shape != (k,):
+        raise TorchFEMError(f"targets must have shape ({k},), got {tuple(tgt.shape)}")
+    w = torch.ones(k, **opts) if weights is None else torch.as_tensor(weights, **opts)
+    if w.shape != (k,) or (w <= 0).any():
+        raise TorchFEMError(f"weights must be {k} positive values")
+    if scales is None:
+        if (tgt == 0).any() or objective is not None:
+            raise TorchFEMError(
+                "give scales (the size of one unit of each property) when a target is zero or "
+                "the objective is a general function"
+            )
+        s = tgt.abs()
+    else:
+        s = torch.as_tensor(scales, **opts)
+        if s.shape != (k,) or (s <= 0).any():
+            raise TorchFEMError(f"scales must be {k} positive values")
+    return _Objective(tgt, w, s, objective)
+
+
+class _SubState:
+    """The inner loop's view: x is β, Jacobians are G = (∂φ/∂α) B; accepted steps are recorded
+    on the outer state."""
+
+    def __init__(self, outer: _State):
+        self.outer = outer
+        self.obj = outer.obj
+
+    def start(self, outer, B):
+        self.B = B
+        self.origin = outer.x
+        self.x = torch.zeros(B.shape[1], dtype=B.dtype, device=B.device)
+        self.phi, self.f, self.df = outer.phi, outer.f, outer.df
+        self.J = outer.J @ B  # = diag(γ) up to round-off
+        self.active = B.abs().sum(0) > 0
+
+    def accept(self, x, phi, J, f, df, space):
+        self.x, self.phi, self.J, self.f, self.df = x, phi, J, f, df
+        self.outer.accept(self.origin + self.B @ x, phi, self.outer.J, f, df, space)
+
+    def done(self, tol, gtol, J=None):
+        return _State.done(self, tol, gtol, J)
+
+    @property
+    def callback(self):
+        return None
+
+
+def _transport(H: torch.Tensor, G_old: torch.Tensor, G_new: torch.Tensor) -> torch.Tensor | None:
+    """Carry a BFGS inverse Hessian from one subspace to the next.
+
+    f depends on β only through φ, and to first order dφ = G_old dβ_old = G_new dβ_new at the
+    point where the basis changes, so dβ_new = T dβ_old with T = G_new⁺ G_old and the inverse
+    Hessian becomes T H Tᵀ (the change of variables of a quadratic model). Coordinates that T
+    does not reach (a property that was inactive before) get the mean curvature scale of the
+    others. Returns None (restart from a scaled identity) if the result is not positive
+    definite.
+    """
+    T = torch.linalg.pinv(G_new) @ G_old
+    H_new = T @ H @ T.T
+    H_new = 0.5 * (H_new + H_new.T)
+    reached = T.abs().sum(1) > 1e-12 * float(T.abs().max().clamp_min(1e-300))
+    if not reached.any():
+        return None
+    if not reached.all():
+        scale = float(torch.diagonal(H_new)[reached].mean())
+        H_new[~reached, :] = 0.0
+        H_new[:, ~reached] = 0.0
+        idx = torch.nonzero(~reached).flatten()
+        H_new[idx, idx] = scale
+    ev = torch.linalg.eigvalsh(H_new)
+    if not bool(torch.isfinite(ev).all()) or float(ev.min()) <= 1e-12 * float(ev.max()):
+        return None
+    return H_new

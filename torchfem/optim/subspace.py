@@ -17,6 +17,9 @@ time. Least squares restart (a fresh subspace's Gauss–Newton Hessian is isotro
 comparison (``subspace=False``), with Levenberg–Marquardt (``method="lm"``, least squares only) or
 BFGS quasi-Newton (``method="qn"``). Evaluations are counted the way the paper's tables do:
 ``n_full`` evaluations of φ with its Jacobian in the full space, ``n_sub`` in the subspace.
+:class:`PropertyMinimizer` is the same loop one iteration at a time, with a ``state_dict()`` to
+checkpoint a long run at its iteration boundaries and ``load_state_dict()`` to continue it
+exactly.
 
 Gradients come from autograd: ``properties`` is any differentiable torch function. With
 reverse-mode autograd a Jacobian costs k backward passes whichever space it is taken in, so the
@@ -26,6 +29,7 @@ made full-space gradients m/k times dearer).
 
 from __future__ import annotations
 
+import math
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -33,9 +37,24 @@ from dataclasses import dataclass, field
 import torch
 
 from ..errors import TorchFEMError
-from .local_steps import _bfgs, _Evaluator, _lm, _Objective, _State, diagonal_dominance
+from .local_steps import (
+    _bfgs,
+    _bfgs_step,
+    _BfgsMemory,
+    _clone,
+    _Evaluator,
+    _lm,
+    _lm_step,
+    _objective,
+    _start,
+    _State,
+    _SubState,
+    _transport,
+    diagonal_dominance,
+)
 
 __all__ = [
+    "PropertyMinimizer",
     "SubspaceResult",
     "diagonal_dominance",
     "least_norm_basis",
@@ -120,6 +139,8 @@ def minimize_properties(
     gtol: float = 1e-10, max_outer: int = 50, max_inner: int = 30, max_evals: int = 400,
     recentre: Callable[[torch.Tensor], torch.Tensor] | None = None,
     callback: Callable[[dict], None] | None = None,
+    state: dict | None = None,
+    on_iteration: Callable[[PropertyMinimizer], None] | None = None,
 ) -> SubspaceResult:  # fmt: skip
     """Drive properties φ(x) to targets, in local subspaces (Musialski et al. 2016, §4.3) or
     the full space.
@@ -147,6 +168,11 @@ def minimize_properties(
         (the constraint mapping of their §5.3); it must return the parameters of the same shape.
     callback : called after every accepted step with a dict (``x``, ``properties``,
         ``objective``, ``space``).
+    state : a :meth:`PropertyMinimizer.state_dict` to continue from (a checkpoint of a run
+        with the same properties and options); the run then ends exactly where the saved one
+        would have.
+    on_iteration : called with the :class:`PropertyMinimizer` after every iteration (an outer
+        iteration with subspaces, a step in the full space), e.g. to save its ``state_dict()``.
 
     Returns
     -------
@@ -162,198 +188,258 @@ def minimize_properties(
     >>> r.converged, [round(float(v), 8) for v in r.properties]
     (True, [1.0, 1.0])
     """
-    x = _start(x0, method, tau, targets, objective)
-    opts = dict(dtype=x.dtype, device=x.device)
-    t0 = time.perf_counter()
-    if recentre is not None:
-        x = torch.as_tensor(recentre(x), **opts).detach().clone()
-    ev = _Evaluator(properties)
-    phi, J = ev(x)
-    obj = _objective(len(phi), targets, weights, scales, objective, opts)
-    s, w = obj.scales, obj.weights
-    if J is None:
-        raise TorchFEMError("properties are not finite at the start point x0")
-    state = _State(x, phi, J, obj, t0, callback)
-    if subspace:
-        _run_subspace(
-            state, ev, obj, method, tau, tol, gtol, max_outer, max_inner, max_evals, recentre,
-            s, w, opts,
-        )  # fmt: skip
-    else:
-        step = _lm if method == "lm" else _bfgs
-        state.reason = step(
-            state, ev, obj, tol, gtol, max_evals, space="full", tau=None, max_steps=max_evals
-        )
-    return SubspaceResult(
-        x=state.x, properties=state.phi, objective=state.f,
-        converged=state.reason in ("tolerance", "stationary"), reason=state.reason,
-        outer_iterations=state.outer, iterations=state.steps, n_full=ev.n_full, n_sub=ev.n_sub,
-        seconds=time.perf_counter() - t0, history=state.history,
+    opt = PropertyMinimizer(
+        properties, x0, targets=targets, weights=weights, scales=scales, objective=objective,
+        method=method, subspace=subspace, tau=tau, tol=tol, gtol=gtol, max_outer=max_outer,
+        max_inner=max_inner, max_evals=max_evals, recentre=recentre, callback=callback,
     )  # fmt: skip
+    if state is not None:
+        opt.load_state_dict(state)
+    while not opt.finished:
+        opt.step()
+        if on_iteration is not None:
+            on_iteration(opt)
+    return opt.result()
 
 
-def _start(x0, method, tau, targets, objective) -> torch.Tensor:
-    """The start point (m,) of :func:`minimize_properties`, after checking its options."""
-    if method not in ("lm", "qn"):
-        raise TorchFEMError(f"method must be 'lm' or 'qn', got {method!r}")
-    if not 0.0 < tau < 1.0:
-        raise TorchFEMError(f"tau must be in (0, 1), got {tau}")
-    x = torch.as_tensor(x0).detach().clone()
-    if not torch.is_floating_point(x):
-        x = x.double()
-    if x.dim() != 1:
-        raise TorchFEMError(f"x0 must be a 1-D tensor (m,), got shape {tuple(x.shape)}")
-    if objective is None and targets is None:
-        raise TorchFEMError("give targets (least squares) or an objective function of φ")
-    if objective is not None and method == "lm":
-        raise TorchFEMError("Levenberg–Marquardt needs a least-squares objective: use method='qn'")
-    return x
+#: Options a saved state must agree on to be continued (budgets may differ).
+_RESUME_OPTIONS = ("method", "subspace", "tau", "tol", "gtol", "max_inner")
 
 
-def _objective(k, targets, weights, scales, objective, opts) -> _Objective:
-    """The objective of :func:`minimize_properties` for k properties, its inputs checked."""
-    tgt = torch.zeros(k, **opts) if targets is None else torch.as_tensor(targets, **opts)
-    if tgt.shape != (k,):
-        raise TorchFEMError(f"targets must have shape ({k},), got {tuple(tgt.shape)}")
-    w = torch.ones(k, **opts) if weights is None else torch.as_tensor(weights, **opts)
-    if w.shape != (k,) or (w <= 0).any():
-        raise TorchFEMError(f"weights must be {k} positive values")
-    if scales is None:
-        if (tgt == 0).any() or objective is not None:
-            raise TorchFEMError(
-                "give scales (the size of one unit of each property) when a target is zero or "
-                "the objective is a general function"
-            )
-        s = tgt.abs()
-    else:
-        s = torch.as_tensor(scales, **opts)
-        if s.shape != (k,) or (s <= 0).any():
-            raise TorchFEMError(f"scales must be {k} positive values")
-    return _Objective(tgt, w, s, objective)
+class PropertyMinimizer:
+    """:func:`minimize_properties` as a resumable loop: :meth:`step` runs one iteration — an
+    outer iteration (a new basis B and the inner steps in its subspace) with ``subspace=True``,
+    one accepted step (or the trials that stop the run) in the full space — and
+    :meth:`state_dict` / :meth:`load_state_dict` save and restore everything the next
+    iterations depend on: x, φ and its Jacobian, the objective and its gradient, the
+    Levenberg–Marquardt damping and the BFGS inverse Hessian (full space), the subspace
+    curvature carried to the next basis and the last subspace Jacobian G (subspaces), the
+    evaluation counters, the history and the elapsed time. A minimizer that loads a state and
+    steps on ends bit for bit where the saved one would have (same thread count), provided the
+    property function itself restarts in the same state (``recentre`` may change it: save
+    that state beside this one).
 
+    Parameters are those of :func:`minimize_properties`. Nothing is evaluated before the first
+    :meth:`step` (which evaluates φ at ``x0``).
 
-def _run_subspace(
-    state, ev, obj, method, tau, tol, gtol, max_outer, max_inner, max_evals, recentre, s, w, opts
-):
-    gamma = w * s
-    sub = _SubState(state)
-    f_outer = state.f
-    H = None  # BFGS inverse Hessian of the last subspace, in its β coordinates
-    for outer in range(max_outer):
-        why = state.done(tol, gtol)
+    Example
+    -------
+    Three outer iterations, checkpointed after the first and continued by a new minimizer:
+
+    >>> phi = lambda x: torch.stack([(x * x).sum(), x[0] + torch.sin(x[1])])
+    >>> x0 = torch.full((5,), 2.0, dtype=torch.float64)
+    >>> opt = PropertyMinimizer(phi, x0, targets=[1.0, 1.0], tol=1e-10)
+    >>> opt.step()
+    >>> saved = opt.state_dict()            # e.g. torch.save(saved, "checkpoint.pt")
+    >>> again = PropertyMinimizer(phi, x0, targets=[1.0, 1.0], tol=1e-10)
+    >>> again.load_state_dict(saved)
+    >>> while not again.finished:
+    ...     again.step()
+    >>> again.result().converged, again.iteration, again.result().n_full
+    (True, 3, 3)
+    """
+
+    def __init__(
+        self, properties, x0, *, targets=None, weights=None, scales=None, objective=None,
+        method="lm", subspace=True, tau=0.75, tol=1e-4, gtol=1e-10, max_outer=50,
+        max_inner=30, max_evals=400, recentre=None, callback=None,
+    ):  # fmt: skip
+        self._x0 = _start(x0, method, tau, targets, objective)
+        self._goal = (targets, weights, scales, objective)
+        self.options = {
+            "method": method, "subspace": bool(subspace), "tau": float(tau), "tol": float(tol),
+            "gtol": float(gtol), "max_outer": int(max_outer), "max_inner": int(max_inner),
+            "max_evals": int(max_evals),
+        }  # fmt: skip
+        self.recentre, self.callback = recentre, callback
+        self.ev = _Evaluator(properties)
+        self.iteration = 0
+        self.finished = False
+        self.state: _State | None = None
+        self._sub: _SubState | None = None
+        self._outer_f = math.nan  # f at the start of the current outer iteration
+        self._H = None  # BFGS inverse Hessian of the last subspace, in its β coordinates
+        self._mu = 1e-3  # Levenberg–Marquardt damping (full space)
+        self._memory: _BfgsMemory | None = None  # BFGS memory (full space)
+
+    # ------------------------------------------------------------------ the loop
+    def step(self) -> None:
+        """One iteration; sets :attr:`finished` (and the stop reason) when the run is over."""
+        if self.finished:
+            raise TorchFEMError("the minimizer has finished: read result()")
+        if self.state is None and not self._begin():
+            return
+        self.iteration += 1
+        if self.options["subspace"]:
+            self._outer_step()
+        else:
+            self._full_step()
+
+    def _begin(self) -> bool:
+        """Evaluate the start; False when it already meets the tolerance."""
+        x, opts = self._x0, dict(dtype=self._x0.dtype, device=self._x0.device)
+        t0 = time.perf_counter()
+        if self.recentre is not None:
+            x = torch.as_tensor(self.recentre(x), **opts).detach().clone()
+        phi, J = self.ev(x)
+        self.obj = _objective(len(phi), *self._goal, opts)
+        if J is None:
+            raise TorchFEMError("properties are not finite at the start point x0")
+        self.state = _State(x, phi, J, self.obj, t0, self.callback)
+        self._sub = _SubState(self.state)
+        self._outer_f = self.state.f
+        if not self.options["subspace"]:
+            self._memory = _BfgsMemory(self.state)
+        why = self.state.done(self.options["tol"], self.options["gtol"])
         if why:
-            state.reason = why
-            return
-        if outer > 0:
-            if recentre is not None:
-                x = torch.as_tensor(recentre(state.x), **opts).detach().clone()
+            self._finish(why)
+        return not why
+
+    def _finish(self, reason: str) -> None:
+        self.state.reason = reason
+        self.finished = True
+
+    def _outer_step(self) -> None:
+        """An outer iteration: the full Jacobian at the (re-centred) point, the basis B and the
+        inner loop in its subspace; then the stop tests the next iteration would begin with."""
+        st, ev, obj, o = self.state, self.ev, self.obj, self.options
+        opts = dict(dtype=st.x.dtype, device=st.x.device)
+        first = self.iteration == 1
+        if not first:
+            if self.recentre is not None:
+                x = torch.as_tensor(self.recentre(st.x), **opts).detach().clone()
                 phi, J = ev(x)
-                state.x, state.phi, state.J = x, phi, J
-                state.f, state.df = obj.value_and_grad(phi)
+                st.x, st.phi, st.J = x, phi, J
+                st.f, st.df = obj.value_and_grad(phi)
             else:
-                phi, J = ev(state.x)  # the full Jacobian at the new point: one full evaluation
-                state.J = J
-        if ev.n_full + ev.n_sub >= max_evals:
-            state.reason = "budget"
-            return
+                _, st.J = ev(st.x)  # the full Jacobian at the new point: one full evaluation
+        if ev.n_full + ev.n_sub >= o["max_evals"]:
+            return self._finish("budget")
         try:
-            B = least_norm_basis(state.J, gamma)
+            B = least_norm_basis(st.J, obj.weights * obj.scales)
         except TorchFEMError:
-            if outer == 0:
+            if first:
                 raise
-            state.reason = "rank-deficient"  # the properties became locally dependent
-            return
-        state.outer += 1
-        G_end = sub.J if H is not None else None
-        sub.start(state, B)
-        if method == "qn":
-            sub.H = None if H is None else _transport(H, G_end, sub.J)
-            inner = _bfgs(sub, ev, obj, tol, gtol, max_evals, "sub", tau, max_inner)
+            return self._finish("rank-deficient")  # the properties became locally dependent
+        st.outer += 1
+        sub = self._sub
+        G_end = sub.J if self._H is not None else None
+        sub.start(st, B)
+        args = (sub, ev, obj, o["tol"], o["gtol"], o["max_evals"], "sub", o["tau"], o["max_inner"])
+        if o["method"] == "qn":
+            sub.H = None if self._H is None else _transport(self._H, G_end, sub.J)
+            inner = _bfgs(*args)
             # least squares restart from a scaled identity: in a fresh subspace G = diag(γ),
             # so the Gauss–Newton Hessian 2 GᵀWG/s² is isotropic and a stale model only hurts
-            # (the 64-harmonic bar needed 39 evaluations with it, 16 without); a general
-            # objective's curvature in φ is unknown and worth keeping
+            # (the 64-harmonic bar takes 2.4× the evaluations with it); a general objective's
+            # curvature in φ is unknown and worth keeping
             keep = obj.user is not None and inner != "stalled"
-            H = sub.H if keep else None
+            self._H = sub.H if keep else None
         else:
-            inner = _lm(sub, ev, obj, tol, gtol, max_evals, "sub", tau, max_inner)
-        state.x = sub.origin + B @ sub.x
-        state.phi, state.f, state.df = sub.phi, sub.f, sub.df
-        if inner in ("tolerance",):
-            state.reason = inner
-            return
-        if inner == "budget":
-            state.reason = "budget"
-            return
-        progress = f_outer - state.f
-        if obj.user is not None and progress <= tol * max(abs(f_outer), 1e-300):
+            inner = _lm(*args)
+        st.x = sub.origin + B @ sub.x
+        st.phi, st.f, st.df = sub.phi, sub.f, sub.df
+        why = self._outer_verdict(inner)
+        if why:
+            return self._finish(why)
+        self._outer_f = st.f
+        if self.iteration >= o["max_outer"]:
+            return self._finish("budget")
+        why = st.done(o["tol"], o["gtol"])
+        if why:
+            self._finish(why)
+
+    def _outer_verdict(self, inner: str) -> str | None:
+        """Whether an outer iteration whose inner loop ended with ``inner`` ends the run."""
+        st, tol, f_outer = self.state, self.options["tol"], self._outer_f
+        if inner in ("tolerance", "budget"):
+            return inner
+        progress = f_outer - st.f
+        if self.obj.user is not None and progress <= tol * max(abs(f_outer), 1e-300):
             # a general objective has converged when an outer iteration, however it ended,
             # lowers f by less than tol relative (the function tolerance of quasi-Newton
             # codes): its minimum may lie where the properties stop being independently
             # controllable (walls saturated at their bounds), where ∇f → 0 only in the limit
             # and every subspace decorrelates after a step or two
             stalled = inner == "stalled" and progress <= 0
-            state.reason = state.done(tol, gtol) or ("stalled" if stalled else "tolerance")
-            return
-        if obj.user is None and inner != "decorrelated" and progress <= 1e-12 * abs(f_outer):
+            return st.done(tol, self.options["gtol"]) or ("stalled" if stalled else "tolerance")
+        if self.obj.user is None and inner != "decorrelated" and progress <= 1e-12 * abs(f_outer):
             # a subspace minimum without progress: stop
-            state.reason = state.done(tol, gtol) or "stalled"
-            return
-        f_outer = state.f
-    state.reason = "budget"
-
-
-class _SubState:
-    """The inner loop's view: x is β, Jacobians are G = (∂φ/∂α) B; accepted steps are recorded
-    on the outer state."""
-
-    def __init__(self, outer: _State):
-        self.outer = outer
-        self.obj = outer.obj
-
-    def start(self, outer, B):
-        self.B = B
-        self.origin = outer.x
-        self.x = torch.zeros(B.shape[1], dtype=B.dtype, device=B.device)
-        self.phi, self.f, self.df = outer.phi, outer.f, outer.df
-        self.J = outer.J @ B  # = diag(γ) up to round-off
-        self.active = B.abs().sum(0) > 0
-
-    def accept(self, x, phi, J, f, df, space):
-        self.x, self.phi, self.J, self.f, self.df = x, phi, J, f, df
-        self.outer.accept(self.origin + self.B @ x, phi, self.outer.J, f, df, space)
-
-    def done(self, tol, gtol, J=None):
-        return _State.done(self, tol, gtol, J)
-
-    @property
-    def callback(self):
+            return st.done(tol, self.options["gtol"]) or "stalled"
         return None
 
+    def _full_step(self) -> None:
+        """One step in the full space (LM or BFGS), then the stop tests of the next one."""
+        st, o = self.state, self.options
+        args = (self.ev, self.obj, o["tol"], o["gtol"], o["max_evals"], "full", None)
+        if o["method"] == "lm":
+            why, self._mu = _lm_step(st, *args, self._mu)
+        else:
+            why = _bfgs_step(st, self._memory, *args)
+        if why:
+            return self._finish(why)
+        if st.steps >= o["max_evals"]:
+            return self._finish("steps")
+        why = st.done(o["tol"], o["gtol"])
+        if why:
+            self._finish(why)
 
-def _transport(H: torch.Tensor, G_old: torch.Tensor, G_new: torch.Tensor) -> torch.Tensor | None:
-    """Carry a BFGS inverse Hessian from one subspace to the next.
+    # ------------------------------------------------------------------ results and state
+    def result(self) -> SubspaceResult:
+        """The outcome so far (final once :attr:`finished`)."""
+        st = self._started()
+        return SubspaceResult(
+            x=st.x, properties=st.phi, objective=st.f,
+            converged=st.reason in ("tolerance", "stationary"), reason=st.reason,
+            outer_iterations=st.outer, iterations=st.steps, n_full=self.ev.n_full,
+            n_sub=self.ev.n_sub, seconds=time.perf_counter() - st.t0, history=st.history,
+        )  # fmt: skip
 
-    f depends on β only through φ, and to first order dφ = G_old dβ_old = G_new dβ_new at the
-    point where the basis changes, so dβ_new = T dβ_old with T = G_new⁺ G_old and the inverse
-    Hessian becomes T H Tᵀ (the change of variables of a quadratic model). Coordinates that T
-    does not reach (a property that was inactive before) get the mean curvature scale of the
-    others. Returns None (restart from a scaled identity) if the result is not positive
-    definite.
-    """
-    T = torch.linalg.pinv(G_new) @ G_old
-    H_new = T @ H @ T.T
-    H_new = 0.5 * (H_new + H_new.T)
-    reached = T.abs().sum(1) > 1e-12 * float(T.abs().max().clamp_min(1e-300))
-    if not reached.any():
-        return None
-    if not reached.all():
-        scale = float(torch.diagonal(H_new)[reached].mean())
-        H_new[~reached, :] = 0.0
-        H_new[:, ~reached] = 0.0
-        idx = torch.nonzero(~reached).flatten()
-        H_new[idx, idx] = scale
-    ev = torch.linalg.eigvalsh(H_new)
-    if not bool(torch.isfinite(ev).all()) or float(ev.min()) <= 1e-12 * float(ev.max()):
-        return None
-    return H_new
+    def _started(self) -> _State:
+        if self.state is None:
+            raise TorchFEMError("the minimizer has not started: call step() first")
+        return self.state
+
+    def state_dict(self) -> dict:
+        """Everything the next iterations depend on, as tensors and plain data (torch.save)."""
+        st = self._started()
+        subspace = self.options["subspace"]
+        return {
+            "options": {k: self.options[k] for k in _RESUME_OPTIONS},
+            "iteration": self.iteration, "finished": self.finished, "reason": st.reason,
+            "x": st.x.clone(), "phi": st.phi.clone(), "J": st.J.clone(), "f": st.f,
+            "df": st.df.clone(), "steps": st.steps, "outer": st.outer,
+            "history": {k: list(v) for k, v in st.history.items()},
+            "elapsed": time.perf_counter() - st.t0,
+            "n_full": self.ev.n_full, "n_sub": self.ev.n_sub, "batched": self.ev.batched,
+            "outer_f": self._outer_f,
+            "H": _clone(self._H),
+            "G": _clone(self._sub.J) if subspace and self._H is not None else None,
+            "mu": self._mu,
+            "bfgs": None if subspace else self._memory.state_dict(),
+        }  # fmt: skip
+
+    def load_state_dict(self, saved: dict) -> None:
+        """Continue from :meth:`state_dict` (instead of evaluating the start)."""
+        mine = {k: self.options[k] for k in _RESUME_OPTIONS}
+        if saved.get("options") != mine:
+            raise TorchFEMError(
+                f"the saved state belongs to other options ({saved.get('options')}, here {mine})"
+            )
+        x = saved["x"].to(self._x0)
+        self.obj = _objective(len(saved["phi"]), *self._goal, dict(dtype=x.dtype, device=x.device))
+        st = _State(x, saved["phi"], saved["J"], self.obj, time.perf_counter(), self.callback)
+        st.f, st.df = saved["f"], saved["df"].clone()
+        st.t0 -= saved["elapsed"]
+        st.reason, st.steps, st.outer = saved["reason"], saved["steps"], saved["outer"]
+        st.history = {k: list(v) for k, v in saved["history"].items()}
+        self.state, self._sub = st, _SubState(st)
+        self.iteration, self.finished = saved["iteration"], saved["finished"]
+        self.ev.n_full, self.ev.n_sub = saved["n_full"], saved["n_sub"]
+        self.ev.batched = saved["batched"]
+        self._outer_f, self._H, self._mu = saved["outer_f"], _clone(saved["H"]), saved["mu"]
+        if saved["G"] is not None:
+            self._sub.J = saved["G"].clone()
+        if not self.options["subspace"]:
+            self._memory = _BfgsMemory(st)
+            self._memory.load_state_dict(saved["bfgs"])

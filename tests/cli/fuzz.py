@@ -96,18 +96,46 @@ def value(option: Option, files: dict) -> st.SearchStrategy[list[str]]:
     return text().map(lambda v: [v])
 
 
+GARBAGE = st.one_of(
+    st.sampled_from(["--bogus", "-x", "--", "-", "--json=1", "--out"]),
+    text().filter(lambda t: not t.startswith("--")),
+)
+
+
 @st.composite
-def command_lines(draw, parser, fixed, files, skip=()):
-    """``fixed`` plus a random subset of the parser's options with fuzzed values."""
+def command_lines(draw, parser, fixed, files, skip=(), garbage: float = 0.1):
+    """``fixed`` (words, or strategies drawing a word) plus a random subset of the parser's
+    options with fuzzed values, and with probability ``garbage`` a stray word somewhere."""
     opts = options_of(parser, skip=skip)
-    chosen = draw(st.lists(st.sampled_from(opts), max_size=6, unique_by=lambda o: o.flag))
-    argv = list(fixed)
+    chosen = (
+        draw(st.lists(st.sampled_from(opts), max_size=6, unique_by=lambda o: o.flag))
+        if opts
+        else []
+    )
+    argv = [draw(w) if isinstance(w, st.SearchStrategy) else w for w in fixed]
     for opt in chosen:
         flag = opt.flag
         if opt.kind == "bool" and flag.startswith("--") and draw(st.booleans()):
             flag = "--no-" + flag[2:] if not flag.startswith("--no-") else flag
         argv += [flag, *draw(value(opt, files))]
+    if draw(st.floats(0, 1)) < garbage:
+        at = draw(st.integers(1, len(argv)))
+        argv.insert(at, draw(GARBAGE))
     return argv
+
+
+def bad_folders(folder: Path) -> dict[str, str]:
+    """Output folders no one can use: under a file, a name too long, with a NUL, a file."""
+    folder.mkdir(parents=True, exist_ok=True)
+    blocker = folder / "a_file"
+    blocker.write_text("x")
+    return {
+        "under_a_file": str(blocker / "sub"),
+        "is_a_file": str(blocker),
+        "too_long": str(folder / ("n" * 300)),
+        "nul": str(folder / "a\x00b"),
+        "proc": "/proc/1/torchfem_out",
+    }
 
 
 @dataclass

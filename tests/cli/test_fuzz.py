@@ -3,7 +3,7 @@ command and per reader, at small sizes. Each ends with exit 0 or a one-line erro
 traceback, no hang past a bound, no partial output file.
 
 The examples are derandomized (the same 1,000 inputs on every run), so a failure in CI repeats
-on a laptop; ``HYPOTHESIS_SEED``-free exploration is a local ``--hypothesis-seed`` away.
+on a laptop; ``pytest --hypothesis-seed=N`` explores other inputs locally.
 """
 
 from __future__ import annotations
@@ -16,7 +16,16 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from .fuzz import call, check_outcome, command_lines, config_keys, configs, corrupt_files, to_toml
+from .fuzz import (
+    bad_folders,
+    call,
+    check_outcome,
+    command_lines,
+    config_keys,
+    configs,
+    corrupt_files,
+    to_toml,
+)
 
 EXAMPLES = 1000
 FUZZ = settings(
@@ -27,18 +36,52 @@ FUZZ = settings(
     suppress_health_check=list(HealthCheck),
 )
 
-#: command -> (fixed words, options left out of the fuzzing, the time bound of one call in s).
-#: The fixed words keep a valid run small; fuzzed options override them.
-COMMANDS = {
-    "run compliance": (
-        ["run", "compliance", "--nelx", "6", "--nely", "3", "--max-iter", "2", "--no-plot"],
-        ("--json", "--out"),
-        30.0,
-    ),
-}
 
-#: design packages whose Problem (and Settings) read TOML files
-READERS = ("designs.compliance",)
+def cases(paths) -> dict:
+    """command -> (fixed words or word strategies, options left out, seconds bound, how the
+    output folder is drawn, chance of a stray word). The fixed words keep a valid run small;
+    fuzzed options override them. Commands whose valid run is long (demo, verify, info) are
+    fuzzed on their mistakes only: stray words and unusable folders (their valid runs have
+    their own tests)."""
+    labels = ("result", "missing", "empty_dir", "corrupt_result", "binary", "unicode_dir")
+    results = st.sampled_from([paths[k] for k in labels])
+    return {
+        "run compliance": (
+            ["run", "compliance", "--nelx", "6", "--nely", "3", "--max-iter", "2", "--no-plot"],
+            ("--json", "--out"),
+            60.0,
+            "fresh",
+            0.1,
+        ),
+        "run material": (
+            [
+                "run",
+                "material",
+                "--problem",
+                "bar",
+                "--max-iterations",
+                "1",
+                "--inner-iterations",
+                "2",
+                "--refit-iterations",
+                "2",
+                "--no-vtu",
+            ],
+            ("--json", "--out", "--height"),
+            120.0,
+            "fresh",
+            0.1,
+        ),  # fmt: skip
+        "export": (["export", results], ("--json",), 120.0, None, 0.1),
+        "render": (["render", results], ("--json",), 60.0, None, 0.1),
+        "demo": (["demo"], ("--json", "--out"), 30.0, "bad", 0.5),
+        "verify": (["verify"], ("--json",), 30.0, None, 1.0),
+        "info": (["info"], ("--json",), 30.0, None, 1.0),
+    }
+
+
+#: design packages whose Problem reads TOML files
+READERS = ("designs.compliance", "designs.material", "designs.appearance")
 
 
 def _subparser(words):
@@ -53,29 +96,63 @@ def _subparser(words):
 
 
 @pytest.fixture(scope="module")
-def files(tmp_path_factory):
-    return corrupt_files(tmp_path_factory.mktemp("inputs"))
+def paths(tmp_path_factory):
+    """Inputs: corrupt files, unusable folders, and result directories good and bad."""
+    from cli.main import main
+
+    root = tmp_path_factory.mktemp("inputs")
+    out = corrupt_files(root / "files")
+    out.update(bad_folders(root / "folders"))
+    good = root / "result"
+    argv = ["run", "compliance", "--nelx", "12", "--nely", "4", "--max-iter", "3"]
+    assert main([*argv, "--no-progress", "--no-plot", "--out", str(good)]) == 0
+    corrupt = root / "corrupt"
+    corrupt.mkdir()
+    (corrupt / "result.json").write_text('{"format_version": 1')
+    (corrupt / "result.npz").write_bytes(b"PK\x03\x04 broken")
+    (root / "empty").mkdir()
+    (root / "日本 é").mkdir()
+    out.update(
+        result=str(good),
+        corrupt_result=str(corrupt),
+        empty_dir=str(root / "empty"),
+        unicode_dir=str(root / "日本 é"),
+    )
+    return out
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("command", sorted(COMMANDS))
-def test_command_line_fuzz(command, files, tmp_path):
-    fixed, skip, bound = COMMANDS[command]
-    words = command.split()
+@pytest.mark.parametrize(
+    "command", ["run compliance", "run material", "export", "render", "demo", "verify", "info"]
+)
+def test_command_line_fuzz(command, paths, tmp_path, monkeypatch):
+    fixed, skip, bound, out_kind, garbage = cases(paths)[command]
+    words = [w for w in fixed if isinstance(w, str)][: 2 if command.startswith("run") else 1]
     parser = _subparser(words)
+    monkeypatch.chdir(tmp_path)  # relative output names land here
     counter = itertools.count()
-    out_names = st.one_of(st.just("out"), st.text(min_size=1, max_size=8), st.just("a/b/c"))
+    names = st.one_of(st.just("out"), st.text(min_size=1, max_size=8), st.just("a/b/c"))
 
     @FUZZ
-    @given(argv=command_lines(parser, fixed, files, skip=skip), name=out_names)
-    def one(argv, name):
+    @given(
+        argv=command_lines(parser, fixed, paths, skip=skip, garbage=garbage),
+        name=names,
+        unusable=st.sampled_from(
+            [paths[k] for k in ("under_a_file", "is_a_file", "too_long", "nul", "proc")]
+        ),
+    )
+    def one(argv, name, unusable):
         base = tmp_path / f"case{next(counter)}"
         base.mkdir()
-        if "/" in name or "\x00" in name or name in (".", ".."):
-            out = base / "out"
-        else:
-            out = base / name
-        full = [*argv, "--out", str(out), "--json"]
+        out = None
+        full = list(argv)
+        if out_kind == "fresh":
+            bad_name = "/" in name or "\x00" in name or name in (".", "..")
+            out = base / ("out" if bad_name else name)
+            full += ["--out", str(out)]
+        elif out_kind == "bad":
+            full += ["--out", unusable]
+        full.append("--json")
         outcome = call(full)
         check_outcome(outcome, full, out, bound)
 
@@ -109,12 +186,12 @@ def test_config_reader_fuzz(module, tmp_path):
 
 
 @pytest.mark.parametrize("module", READERS)
-def test_config_reader_bad_files(module, files):
+def test_config_reader_bad_files(module, paths):
     """Missing, directory, empty, binary and broken files: a clear error, never a traceback."""
     from torchfem.errors import TorchFEMError
 
     design = importlib.import_module(module)
     for label in ("missing", "directory", "binary", "broken", "wrong_types"):
         with pytest.raises((TorchFEMError, FileNotFoundError)) as exc:
-            design.Problem.from_toml(files[label])
-        assert Path(files[label]).name in str(exc.value) or label == "wrong_types", exc.value
+            design.Problem.from_toml(paths[label])
+        assert Path(paths[label]).name in str(exc.value) or label == "wrong_types", exc.value

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import os
 import sys
 
 COMMANDS = ("cli.info", "cli.verify", "cli.demo", "cli.export", "cli.render")
@@ -83,11 +84,16 @@ def main(argv: list[str] | None = None) -> int:
         return int(args.func(args) or 0)
     except KeyboardInterrupt as exc:
         fail(str(exc) or "interrupted", code=130)
+    except BrokenPipeError:  # the reader of stdout went away (| head): stop quietly
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        return 141
     except OSError as exc:  # missing, unreadable or unwritable paths, a full disk
         fail(_os_message(exc))
     except ValueError as exc:  # TorchFEMError and the validation layer's messages
         from torchfem.errors import TorchFEMError
 
+        if "embedded null byte" in str(exc):  # os functions refuse such a path this way
+            fail("a path contains a NUL character")
         if not isinstance(exc, TorchFEMError):
             raise
         fail(str(exc))

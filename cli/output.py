@@ -46,6 +46,9 @@ def _short(v):
 
 
 def fail(message: str, code: int = 2) -> None:
-    """Exit with a one-line reason on stderr (no traceback for user mistakes)."""
-    print(f"torchfem: error: {message}", file=sys.stderr)
+    """Exit with a one-line reason on stderr (no traceback for user mistakes). Control
+    characters a user typed (a newline, a carriage return inside an argument) are shown
+    escaped, so the reason stays one line."""
+    line = "".join(c if c.isprintable() else repr(c)[1:-1] for c in str(message))
+    print(f"torchfem: error: {line}", file=sys.stderr)
     raise SystemExit(code)

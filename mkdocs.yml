@@ -33,6 +33,7 @@ nav:
   - User guide:
       - Getting started: guide/getting-started.md
       - Result directories: results.md
+      - When things go wrong: troubleshooting.md
   - Physics:
       - Elements and meshes: elements.md
       - Modal analysis: modal.md

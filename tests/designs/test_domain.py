@@ -180,3 +180,11 @@ def test_invalid_domains_are_refused():
     fe.fix(box=([0, 0], [0, 2]))
     with pytest.raises(TorchFEMError, match="no loads"):
         DesignDomain(fe)
+
+
+def test_the_documented_example_runs():
+    import doctest
+
+    import designs.domain
+
+    assert doctest.testmod(designs.domain).failed == 0

@@ -238,14 +238,7 @@ def run(
     identity = {k: v for k, v in problem.to_dict().items() if k != "max_iter"}
     ckpt = Checkpoints(out, every=settings.checkpoint_every, resume=resume, identity=identity)
     device = resolve_device(device)
-    n_cases = max((ld.case for ld in problem.loads), default=0) + 1
-    check_memory(
-        problem.shape,
-        backend=settings.backend,
-        n_cases=n_cases,
-        device=device.type,
-        limit=settings.max_memory,
-    )
+    _check_memory(problem, settings, device)
     model = ComplianceModel(problem, device=device, backend=settings.backend)
     x = model.initial().requires_grad_(True)
     opt = make_optimizer(problem, [x])
@@ -284,15 +277,25 @@ def run(
             model, x, opt, optimizer=problem.optimizer, max_iter=problem.max_iter,
             tol=problem.tol, history=history, state=state, it=start, after=after,
         )  # fmt: skip
-    timings = {
-        "total_s": ckpt.elapsed,
-        "per_iteration_s": float(np.mean(iter_times)) if iter_times else None,
-    }
+    per_iteration = float(np.mean(iter_times)) if iter_times else None
+    timings = {"total_s": ckpt.elapsed, "per_iteration_s": per_iteration}
     result = _result(model, x, settings, history, it, converged, timings, ckpt.resumed_from)
     if out is None:
         return result
     files = save(result, out)
     return dataclasses.replace(result, path=out, files=files)
+
+
+def _check_memory(problem: Problem, settings: Settings, device) -> None:
+    """Refuse a problem whose estimated peak memory exceeds the limit, before allocating."""
+    n_cases = max((ld.case for ld in problem.loads), default=0) + 1
+    check_memory(
+        problem.shape,
+        backend=settings.backend,
+        n_cases=n_cases,
+        device=device.type,
+        limit=settings.max_memory,
+    )
 
 
 def _restore(saved: dict, model, x, opt) -> tuple[dict, dict]:

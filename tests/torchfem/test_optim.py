@@ -140,11 +140,12 @@ def test_oc_respects_bounds_and_move():
     assert (x.detach() <= 0.6).all() and float(x.detach()[1]) >= 0.2
 
 
-@pytest.mark.parametrize("cls", [OC, MMA, GCMMA])
-def test_state_dict_resume_is_exact(cls):
+@pytest.mark.parametrize("cls, options", [(OC, {"move": 0.3}), (MMA, {}), (GCMMA, {}),
+                                          (GCMMA, {"raa_memory": 0.5})])  # fmt: skip
+def test_state_dict_resume_is_exact(cls, options):
     def make():
         x = torch.full((5,), 5.0, requires_grad=True)
-        opt = cls([x], lower=1.0, upper=10.0, **({"move": 0.3} if cls is OC else {}))
+        opt = cls([x], lower=1.0, upper=10.0, **options)
         return x, opt
 
     def closure_for(x):

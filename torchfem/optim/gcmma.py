@@ -79,7 +79,6 @@ class GCMMA(_MMABase):
             raise TorchFEMError(f"raa_memory must be in [0, 1], got {raa_memory}")
         self.raa0eps, self.raaeps, self.max_inner = raa0eps, raaeps, max_inner
         self.raa_memory = float(raa_memory)
-        self._raa_prev = None
 
     @torch.no_grad()
     def step(self, closure, objective=None):
@@ -97,9 +96,12 @@ class GCMMA(_MMABase):
         span = torch.clamp(xmax - xmin, min=1e-5)
         raa0 = max(self.raa0eps, 0.1 / n * float(df0.abs() @ span))
         raa = torch.clamp(0.1 / n * (dg.abs() @ span), min=self.raaeps)
-        if self.raa_memory > 0 and self._raa_prev is not None and len(self._raa_prev[1]) == m:
-            raa0 = max(raa0, self.raa_memory * self._raa_prev[0])
-            raa = torch.maximum(raa, self.raa_memory * self._raa_prev[1])
+        # the last step's curvatures live in the optimizer state, so state_dict() resumes them
+        first = self.state[self._params()[0]]
+        prev = first.get("raa")
+        if self.raa_memory > 0 and prev is not None and len(prev) == m + 1:
+            raa0 = max(raa0, self.raa_memory * float(prev[0]))
+            raa = torch.maximum(raa, self.raa_memory * prev[1:].to(raa))
         alfa, beta = self._move_limits(x, low, upp, xmin, xmax, h["move"])
         a0, a, c, d = self._constants(m, x)
 
@@ -146,7 +148,7 @@ class GCMMA(_MMABase):
             zzz = torch.minimum(1.1 * (raa + (gnew - gapp) / cof), 10 * raa)
             raa = torch.where(gnew - (gapp + 0.5 * self.epsimin) > 0, zzz, raa)
             xnew, lam, f0app, gapp = solve_sub(raa0, raa, lam)
-        self._raa_prev = (raa0, raa)
+        first["raa"] = torch.cat([raa.new_tensor([raa0]), raa])
         self._set(x)
         self._record(
             x, xnew, f0, g, df0, dg, lam, k, xold1, low, upp,

@@ -39,6 +39,7 @@ nav:
       - Modal analysis: modal.md
       - Topology optimization toolkit: topopt.md
   - Designs:
+      - The design domain: domain.md
       - Compliance (SIMP): compliance.md
       - Material (L0 / L2): material.md
       - Appearance by exemplar: appearance.md

@@ -74,7 +74,10 @@ def _spec(tp) -> dict | None:
         return {"type": _scalar(tp), "metavar": tp.__name__.upper()}
     if isinstance(tp, type) and hasattr(tp, "__get_pydantic_core_schema__"):
         # pydantic's own types (ByteSize: "8GB") parse the text themselves
-        return {"type": str, "metavar": tp.__name__.upper()}
+        return {
+            "type": str,
+            "metavar": "SIZE" if tp.__name__ == "ByteSize" else tp.__name__.upper(),
+        }
     origin = typing.get_origin(tp)
     if origin in (list, tuple):
         args = [a for a in typing.get_args(tp) if a is not Ellipsis]

@@ -15,7 +15,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Annotated, Literal
 
-from pydantic import Field
+from pydantic import ByteSize, Field
 
 from torchfem.errors import TorchFEMError
 
@@ -250,6 +250,8 @@ class Settings(Config):
     plot : write panel.png (planes.png for interleaved planes) into the output directory.
     cut : write the laser-cut outlines (shape.svg and shape.dxf; plank_a/b.svg).
     cell_size_mm : edge of one cell in the cut files, in mm.
+    max_memory : refuse a problem whose estimated peak memory exceeds this (bytes, or a size
+        such as "8GB"); default: the memory this machine has available.
     """
 
     alpha: float = 1.2
@@ -279,6 +281,7 @@ class Settings(Config):
     plot: bool = True
     cut: bool = True
     cell_size_mm: PositiveFloat = 1.0
+    max_memory: ByteSize | None = None
 
     @property
     def caps(self) -> list[int]:
@@ -291,7 +294,7 @@ class Settings(Config):
         return _per_level(self.copt_iterations, PAPER_COPT_ITERATIONS, self.levels)
 
     def check(self) -> None:
-        from torchfem.linalg import available_backends
+        from torchfem.linalg import backend_names
 
         if not self.alpha >= 1:
             raise TorchFEMError(f"alpha must be >= 1 (C_max = alpha * C_opt), got {self.alpha}")
@@ -302,6 +305,6 @@ class Settings(Config):
                 f"iterations and copt_iterations need {self.levels} counts (one per level), "
                 f"got {self.caps} and {self.copt_caps}"
             )
-        names = ["auto", *available_backends()]
+        names = ["auto", *backend_names()]  # whether it loads here is checked when it runs
         if self.backend not in names:
             raise TorchFEMError(f"backend = {self.backend!r}: choose one of {', '.join(names)}")

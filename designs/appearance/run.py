@@ -23,6 +23,7 @@ from torchfem.devices import resolve_device
 from torchfem.errors import TorchFEMError
 
 from ..checkpoint import Checkpoints
+from ..resources import check_memory
 from ..result import save
 from .energy import binary_appearance_energy, match_counts
 from .levels import GridLevel, level_exemplars, level_shapes
@@ -41,7 +42,7 @@ from .results import AppearanceResult, PlanesResult
 __all__ = ["Reference", "compliance_reference", "run"]
 
 #: settings that change what a run writes, not what it computes (a resume may change them)
-_OUTPUT_ONLY = ("checkpoint_every", "progress", "plot", "cut", "cell_size_mm")
+_OUTPUT_ONLY = ("checkpoint_every", "progress", "plot", "cut", "cell_size_mm", "max_memory")
 _HISTORY = ("level", "appearance", "compliance", "compliance_ratio", "volume", "grad_ratio")
 
 
@@ -295,7 +296,11 @@ def run(
         "settings": {k: v for k, v in settings.to_dict().items() if k not in _OUTPUT_ONLY},
     }
     ckpt = Checkpoints(out, every=settings.checkpoint_every, resume=resume, identity=identity)
-    state = _Run(problem, settings, ckpt, resolve_device(device), callback)
+    device = resolve_device(device)
+    if isinstance(problem, Problem):  # the finest level is the largest
+        shape = (problem.nelx, problem.nely)
+        check_memory(shape, backend=settings.backend, device=device.type, limit=settings.max_memory)
+    state = _Run(problem, settings, ckpt, device, callback)
     saved = ckpt.load()
     if saved is not None:
         state.restore(saved)

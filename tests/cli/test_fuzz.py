@@ -72,6 +72,32 @@ def cases(paths) -> dict:
             "fresh",
             0.1,
         ),  # fmt: skip
+        "run appearance": (
+            [
+                "run",
+                "appearance",
+                "--problem",
+                "bridge",
+                "--nelx",
+                "16",
+                "--nely",
+                "8",
+                "--levels",
+                "1",
+                "--iterations",
+                "2",
+                "--copt-iterations",
+                "2",
+                "--exemplar-size",
+                "32",
+                "--no-plot",
+                "--no-cut",
+            ],
+            ("--json", "--out"),
+            120.0,
+            "fresh",
+            0.1,
+        ),  # fmt: skip
         "export": (["export", results], ("--json",), 120.0, None, 0.1),
         "render": (["render", results], ("--json",), 60.0, None, 0.1),
         "demo": (["demo"], ("--json", "--out"), 30.0, "bad", 0.5),
@@ -123,7 +149,17 @@ def paths(tmp_path_factory):
 
 @pytest.mark.slow
 @pytest.mark.parametrize(
-    "command", ["run compliance", "run material", "export", "render", "demo", "verify", "info"]
+    "command",
+    [
+        "run compliance",
+        "run material",
+        "run appearance",
+        "export",
+        "render",
+        "demo",
+        "verify",
+        "info",
+    ],  # fmt: skip
 )
 def test_command_line_fuzz(command, paths, tmp_path, monkeypatch):
     fixed, skip, bound, out_kind, garbage = cases(paths)[command]

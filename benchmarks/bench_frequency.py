@@ -28,7 +28,7 @@ import torch  # noqa: E402
 torch.set_default_dtype(torch.float64)
 torch.set_num_threads(1)
 
-from designs.frequency import FrequencyProblem  # noqa: E402
+from designs.frequency import Problem, Settings  # noqa: E402
 from designs.frequency import run as run_frequency  # noqa: E402
 from designs.mass import MassProblem, egg, leaning_shape  # noqa: E402
 from designs.mass import run as run_mass  # noqa: E402
@@ -61,19 +61,26 @@ def _row(model, algo, variant, runs):
 
 
 def frequency_table(model, base: dict, starts: int, algos=("lm", "qn")):
+    """Rows of a frequency table: ``base`` holds the :class:`~designs.frequency.Problem`'s
+    fields and ``max_evals``/``start_amplitude`` of its settings; each row runs ``starts``
+    random starts (seeds 0, 1, …; the zero start when ``starts`` is 1)."""
+    base = dict(base)
+    run_keys = {k: base.pop(k) for k in ("max_evals", "start_amplitude") if k in base}
+    problem = Problem(**base)
     rows = []
     for method in algos:
         for subspace in (False, True):
             runs = []
             for seed in range(starts):
-                p = FrequencyProblem(
-                    **base,
+                settings = Settings(
+                    **run_keys,
                     method=method,
                     subspace=subspace,
                     start="random" if starts > 1 else "zero",
                     seed=seed,
+                    progress=False,
                 )
-                r, wall, cpu = _timed(lambda p=p: run_frequency(p))
+                r, wall, cpu = _timed(lambda s=settings: run_frequency(problem, s))
                 ok = bool(r.optimizer.converged and np.abs(r.rel_errors).max() < 5e-3)
                 runs.append(
                     {
@@ -173,7 +180,7 @@ def main(argv=None):
     if "1" in tables:
         bar = dict(
             shape="bar",
-            targets=(440.0, 1760.0, 4400.0, 8000.0),
+            targets=[440.0, 1760.0, 4400.0, 8000.0],
             n_harmonics=64,
             mesh_size=0.006,
             max_evals=120,
@@ -189,7 +196,7 @@ def main(argv=None):
             length=0.2,
             thickness=0.008,
             modes="all",
-            targets=(1200.0, 2700.0, 3300.0, 4800.0),
+            targets=[1200.0, 2700.0, 3300.0, 4800.0],
             n_harmonics=18,
             mesh_size=0.01,
             max_evals=150,
@@ -209,7 +216,7 @@ def main(argv=None):
             modes="all",
             param="cage",
             cage_points=9,
-            targets=(1200.0, 2900.0, 3300.0),
+            targets=[1200.0, 2900.0, 3300.0],
             mesh_size=0.01,
             max_evals=150,
             start_amplitude=0.002,

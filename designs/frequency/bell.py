@@ -10,13 +10,11 @@ in α, so ∂λ/∂α flows through the core eigen-solve as for the bars (:class
 :func:`bell_surface` builds a handbell-like outer surface of revolution (crown, waist, flared
 mouth; open at the mouth). Its triangulation has an n-fold rotational symmetry, so the bell's
 modes with circumferential wavenumber 1 ≤ m < n/2 come in exactly degenerate pairs; a pair is
-tuned as one tone with ``lock`` (paper §6.1, the rabbit bell).
+tuned as one tone with ``lock`` (Musialski et al. 2016 §6.1, the rabbit bell). The problem is a
+:class:`~designs.frequency.Problem` with ``shape="bell"``.
 """
 
 from __future__ import annotations
-
-import time
-from dataclasses import asdict, dataclass
 
 import numpy as np
 import torch
@@ -26,9 +24,6 @@ from torchfem.harmonics import SoftClamp, manifold_harmonics
 from torchfem.materials import Isotropic
 
 from .bar import ExtrudedBar
-
-#: Bell bronze (80 % Cu, 20 % Sn): E = 105 GPa, ν = 0.34, ρ = 8600 kg/m³.
-BRONZE = {"E": 105e9, "nu": 0.34, "density": 8600.0}
 
 
 def bell_surface(
@@ -165,122 +160,6 @@ class OffsetSolid(ExtrudedBar):
         ni = torch.linalg.cross(x[:, 1] - x[:, 0], x[:, 2] - x[:, 0])
         no = torch.linalg.cross(y[:, 1] - y[:, 0], y[:, 2] - y[:, 0])
         return bool(((ni * no).sum(1) > 0).all())
-
-
-@dataclass
-class BellProblem:
-    """A bell to tune: a procedural handbell (:func:`bell_surface`) or a given outer surface,
-    a wall field of ``n_harmonics`` manifold harmonics, targets for the first k elastic modes in
-    order with locked pairs.
-
-    The default tunes the first two degenerate pairs — the (2,0) and (3,0) modes — to one tone
-    each: D6 (1174.66 Hz) and F♯7 (2959.96 Hz), a major tenth apart (the uniform 3 mm bell
-    sounds 1279 and 2957 Hz).
-    """
-
-    targets: tuple = (1174.66, 1174.66, 2959.96, 2959.96)
-    lock: tuple = ((0, 1), (2, 3))
-    E: float = BRONZE["E"]
-    nu: float = BRONZE["nu"]
-    density: float = BRONZE["density"]
-    height: float = 0.08
-    mouth_radius: float = 0.05
-    n_around: int = 24
-    n_profile: int = 8
-    wall: float = 0.003
-    bounds: tuple = (0.001, 0.008)
-    n_harmonics: int = 16
-    method: str = "lm"
-    subspace: bool = True
-    tau: float = 0.75
-    tol: float = 1e-3
-    max_evals: int = 100
-    extra_modes: int = 4
-    modes: str = "all"
-
-    def __post_init__(self):
-        from .problem import FrequencyProblem
-
-        # the same checks as a bar's targets and locks
-        FrequencyProblem(targets=self.targets, lock=self.lock, modes="all")
-        self.targets = tuple(float(v) for v in self.targets)
-        self.lock = tuple(tuple(int(v) for v in p) for p in self.lock)
-        self.bounds = tuple(float(v) for v in self.bounds)
-
-    def to_dict(self) -> dict:
-        return asdict(self)
-
-
-def build_bell(problem: BellProblem) -> OffsetSolid:
-    V, F = bell_surface(problem.height, problem.mouth_radius, problem.n_around, problem.n_profile)
-    mat = Isotropic(problem.E, problem.nu, problem.density)
-    return OffsetSolid(V, F, mat, problem.wall, problem.bounds, problem.n_harmonics)
-
-
-def run_bell(problem: BellProblem, callback=None):
-    """Tune a bell; returns a :class:`~designs.frequency.FrequencyResult` (``thickness`` is
-    the wall per outer vertex)."""
-    from torchfem.optim.subspace import minimize_properties
-
-    from .problem import FrequencyProperties, FrequencyResult
-
-    t0 = time.perf_counter()
-    bell = build_bell(problem)
-    props = FrequencyProperties(
-        bell, len(problem.targets), "all", problem.lock, problem.extra_modes
-    )
-    _check_pairs_locked(bell, problem)
-    targets, scales = props.targets_and_scales(problem.targets)
-    opt = minimize_properties(
-        props,
-        torch.zeros(bell.n_params, dtype=torch.float64),
-        targets=targets,
-        scales=scales,
-        method=problem.method,
-        subspace=problem.subspace,
-        tau=problem.tau,
-        tol=problem.tol,
-        max_evals=problem.max_evals,
-        recentre=bell.recentre,
-        callback=callback,
-    )
-    alpha = opt.x
-    m = bell.modes(alpha, len(problem.targets) + problem.extra_modes)
-    idx = props.counted(m).numpy()
-    freqs = m.frequencies.detach().numpy()
-    return FrequencyResult(
-        problem=problem,
-        bar=bell,
-        alpha=alpha,
-        thickness=bell.thickness(alpha).detach().numpy(),
-        frequencies=freqs,
-        kinds=tuple("elastic" for _ in m.kind),
-        counted=idx,
-        achieved=freqs[idx],
-        targets=np.asarray(problem.targets),
-        optimizer=opt,
-        seconds=time.perf_counter() - t0,
-    )
-
-
-def _check_pairs_locked(bell: OffsetSolid, problem: BellProblem) -> None:
-    """Refuse targets that would split a degenerate pair of the start shape: only the pair's
-    mean is differentiable there (and a round bell keeps its pairs), so two counted members of
-    one pair must be locked to one tone."""
-    from torchfem.linalg.eigen import eigenvalue_clusters
-
-    k = len(problem.targets)
-    m = bell.modes(torch.zeros(bell.n_params, dtype=torch.float64), k + problem.extra_modes, False)
-    locked = set(problem.lock)
-    for group in eigenvalue_clusters(m.eigenvalues.detach(), 1e-7):
-        inside = tuple(i for i in group if i < k)
-        if len(inside) >= 2 and not (len(inside) == 2 and inside in locked):
-            f = float(m.frequencies[inside[0]])
-            raise TorchFEMError(
-                f"modes {', '.join(map(str, inside))} of the bell are a degenerate pair at "
-                f"{f:.1f} Hz: give them one target and lock them (lock=({inside[0]}, "
-                f"{inside[1]}), CLI --lock {inside[0]},{inside[1]})"
-            )
 
 
 def rim_amplitudes(bell: OffsetSolid, modes, angle: float = 0.0) -> np.ndarray:

@@ -1,15 +1,15 @@
-"""What a tuned bar sounds like and looks like: struck-sound synthesis, spectrum JSON and plot.
+"""What a tuned bar sounds like and looks like: struck-sound synthesis, spectrum data and plot.
 
 The struck sound is modal synthesis: Σ_i a_i sin(2π f_i t) exp(−t/τ_i), with amplitudes
-a_i = Fᵀ|v_i| from the strike (paper §6.1: F the force profile of the excitation, here a unit
-vertical impulse at the strike point, so a_i = |v_i,z| there) and decay times that shorten with
-frequency (material damping of metals grows roughly linearly with frequency). Written with
-scipy.io.wavfile as 16-bit PCM.
+a_i = Fᵀ|v_i| from the strike (Musialski et al. 2016, §6.1: F the force profile of the
+excitation, here a unit vertical impulse at the strike point, so a_i = |v_i,z| there) and decay
+times that shorten with frequency (material damping of metals grows roughly linearly with
+frequency). Written with scipy.io.wavfile as 16-bit PCM; the plot with matplotlib's object API
+(no pyplot, no backend switched).
 """
 
 from __future__ import annotations
 
-import json
 from pathlib import Path
 
 import numpy as np
@@ -44,15 +44,24 @@ def synthesize(frequencies, amplitudes, *, duration=2.0, rate=44100, t60=1.5, f_
     return y / peak if peak > 0 else y
 
 
-def write_wav(path, signal, rate=44100) -> Path:
-    """16-bit PCM WAV of a signal in [−1, 1]."""
+def wav_bytes(signal, rate: int = 44100) -> bytes:
+    """16-bit PCM WAV of a signal in [−1, 1] (90 % of full scale), as the bytes of a file."""
+    import io
+
     from scipy.io import wavfile
 
-    path = Path(path)
     pcm = np.clip(np.round(np.asarray(signal) * 32767 * 0.9), -32768, 32767).astype(np.int16)
-    tmp = path.with_name(f".{path.name}.tmp")
-    wavfile.write(tmp, rate, pcm)
-    tmp.replace(path)
+    buf = io.BytesIO()
+    wavfile.write(buf, rate, pcm)
+    return buf.getvalue()
+
+
+def write_wav(path, signal, rate: int = 44100) -> Path:
+    """Write :func:`wav_bytes` to ``path`` atomically; returns the path."""
+    from torchfem.io import write_atomic
+
+    path = Path(path)
+    write_atomic(path, wav_bytes(signal, rate))
     return path
 
 
@@ -68,20 +77,12 @@ def spectrum_dict(result) -> dict:
     }
 
 
-def write_spectrum_json(path, result) -> Path:
-    path = Path(path)
-    tmp = path.with_name(f".{path.name}.tmp")
-    tmp.write_text(json.dumps(spectrum_dict(result), indent=2))
-    tmp.replace(path)
-    return path
+def spectrum_png(result, amplitudes=None, title=None) -> bytes:
+    """Stem plot of the computed modes (counted ones highlighted) with dashed target lines, as
+    PNG bytes; stem heights are the strike ``amplitudes`` (normalized) when given."""
+    import io
 
-
-def plot_spectrum(path, result, amplitudes=None, title=None) -> Path:
-    """Stem plot of the computed modes (counted ones highlighted) with dashed target lines."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    from matplotlib.figure import Figure
 
     f = result.frequencies
     a = (
@@ -89,7 +90,8 @@ def plot_spectrum(path, result, amplitudes=None, title=None) -> Path:
         if amplitudes is None
         else np.asarray(amplitudes) / max(np.max(amplitudes), 1e-300)
     )
-    fig, ax = plt.subplots(figsize=(7, 3.2))
+    fig = Figure(figsize=(7, 3.2))
+    ax = fig.subplots()
     other = np.setdiff1d(np.arange(len(f)), result.counted)
     ax.vlines(f[other], 0, a[other], color="0.6", lw=1.5, label="other modes")
     ax.vlines(f[result.counted], 0, a[result.counted], color="C0", lw=2.5, label="counted modes")
@@ -103,44 +105,6 @@ def plot_spectrum(path, result, amplitudes=None, title=None) -> Path:
     ax.set_title(title or "spectrum: " + ", ".join(f"{v:.1f}" for v in result.achieved) + " Hz")
     ax.legend(loc="upper right", fontsize=8)
     fig.tight_layout()
-    path = Path(path)
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
-
-
-def write_outputs(out, result, *, strike=None, duration=2.0) -> dict:
-    """Spectrum JSON and plot, and the struck sound as WAV, into directory ``out``. Returns the
-    written paths by name.
-
-    A bar is struck vertically on its top face; the strike point (x, y) defaults to 15 % of the
-    length off the centre of the outline's bounding box: near the fundamental's antinode, off
-    the centre node of the second bending mode. A bell (:class:`~designs.frequency.OffsetSolid`)
-    is struck radially at the lip (``strike`` is then the angle in radians, default 0) and rings
-    twice as long (t60 = 3 s)."""
-    import torch
-
-    from .bell import OffsetSolid, rim_amplitudes
-
-    out = Path(out)
-    out.mkdir(parents=True, exist_ok=True)
-    bar, alpha = result.bar, result.alpha
-    with torch.no_grad():
-        modes = bar.modes(alpha, len(result.frequencies))
-    if isinstance(bar, OffsetSolid):
-        amp = rim_amplitudes(bar, modes, 0.0 if strike is None else float(strike))
-        t60 = 3.0
-    else:
-        lo, hi = bar.points.min(0), bar.points.max(0)
-        point = (lo + hi) / 2 + np.array([0.15 * (hi - lo)[0], 0.0]) if strike is None else strike
-        amp = strike_amplitudes(bar, alpha, modes, point)
-        t60 = 1.5
-    # one amplitude per computed mode (a re-solve may drop a trailing cut cluster)
-    amp = np.concatenate([amp, np.zeros(len(result.frequencies))])[: len(result.frequencies)]
-    signal = synthesize(result.frequencies, amp, duration=duration, t60=t60)
-    wav = write_wav(out / "sound.wav", signal)
-    return {
-        "spectrum_json": str(write_spectrum_json(out / "spectrum.json", result)),
-        "spectrum_png": str(plot_spectrum(out / "spectrum.png", result, amp)),
-        "sound_wav": str(wav),
-    }
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png", dpi=110)
+    return buf.getvalue()

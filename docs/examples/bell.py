@@ -1,10 +1,12 @@
-"""A bronze handbell tuned by its wall thickness, with locked mode pairs (paper §5.1, §6.1).
+"""A bronze handbell tuned by its wall thickness, with locked mode pairs (Musialski et al. 2016,
+§5.1, §6.1).
 
 The outer surface (a procedural surface of revolution, 100 mm across the mouth) stays fixed; the
 inner surface is the outer one offset inwards by a wall field of 16 manifold harmonics, and the
 solid between is meshed with quadratic wedges. A round bell's modes come in degenerate pairs;
 each of the first two pairs is locked to one tone, D6 (1174.66 Hz) and F♯7 (2959.96 Hz). Writes
-the bell's STL (mm), a picture of its section and wall, the spectrum plot and the struck sound.
+the result directory (bell.stl in mm, the spectrum plot and 3 s of struck sound) and a picture
+of the bell's section and wall.
 
     python docs/examples/bell.py [--small] [--out DIR]
 
@@ -16,17 +18,11 @@ import json
 import os
 from pathlib import Path
 
-import matplotlib
+import numpy as np
+import torch
+from matplotlib.figure import Figure
 
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
-import torch  # noqa: E402
-import trimesh  # noqa: E402
-
-from designs.frequency import plot_spectrum, synthesize, write_wav  # noqa: E402
-from designs.frequency.bell import BellProblem, rim_amplitudes, run_bell  # noqa: E402
-from fabrication.exporters import export  # noqa: E402
+from designs.frequency import Problem, Settings, run
 
 torch.set_default_dtype(torch.float64)
 parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
@@ -35,12 +31,11 @@ parser.add_argument("--out", default="out/bell", help="output folder")
 args = parser.parse_args()
 small = args.small or os.environ.get("TORCHFEM_EXAMPLE_SMALL") == "1"
 out = Path(args.out)
-out.mkdir(parents=True, exist_ok=True)
 
 size = dict(n_around=12, n_profile=5, n_harmonics=8) if small else {}
-problem = BellProblem(**size)  # D6 and F#7, each a locked pair, bronze, 3 mm initial wall
-result = run_bell(problem)
-bell, alpha = result.bar, result.alpha
+problem = Problem(shape="bell", **size)  # D6 and F#7, each a locked pair, bronze, 3 mm wall
+result = run(problem, Settings(progress=False), out=out)
+bell, alpha = result.model, result.alpha
 s = result.summary()
 print(
     "achieved "
@@ -49,21 +44,14 @@ print(
     f"{s['n_full_evaluations']} full + {s['n_subspace_evaluations']} subspace evaluations)"
 )
 
-V, F = bell.surface(alpha)
-export(trimesh.Trimesh(V * 1000.0, F, process=False), out / "bell.stl")
-with torch.no_grad():
-    modes = bell.modes(alpha, len(result.frequencies))
-amp = rim_amplitudes(bell, modes)
-write_wav(out / "sound.wav", synthesize(result.frequencies, amp, duration=3.0, t60=3.0))
-plot_spectrum(out / "spectrum.png", result, amp, title="bell: D6 and F#7 as locked pairs")
-
 # the section through the x-z plane (x >= 0) and the wall thickness along the profile
 x_out = bell.points
 x_in = bell.inner(alpha).detach().numpy()
 wall = result.thickness
 ring = np.flatnonzero((np.abs(x_out[:, 1]) < 1e-12) & (x_out[:, 0] >= -1e-12))
 ring = ring[np.argsort(-x_out[ring, 2])]
-fig, (ax, bx) = plt.subplots(1, 2, figsize=(8, 3.6), gridspec_kw={"width_ratios": [1, 1.3]})
+fig = Figure(figsize=(8, 3.6))
+ax, bx = fig.subplots(1, 2, gridspec_kw={"width_ratios": [1, 1.3]})
 for x, label, colour in ((x_out, "outer (fixed)", "0.3"), (x_in, "inner (tuned)", "tab:orange")):
     ax.plot(1000 * x[ring, 0], 1000 * x[ring, 2], "o-", ms=3, color=colour, label=label)
 ax.set_aspect("equal")
@@ -73,7 +61,7 @@ ax.legend(fontsize=8)
 ax.set_title("section")
 arc = np.concatenate([[0], np.cumsum(np.linalg.norm(np.diff(x_out[ring], axis=0), axis=1))])
 bx.plot(1000 * arc, 1000 * wall[ring], "o-", ms=3, color="tab:orange", label="tuned")
-bx.axhline(1000 * problem.wall, color="0.5", ls="--", lw=1, label="initial")
+bx.axhline(1000 * result.problem.thickness, color="0.5", ls="--", lw=1, label="initial")
 bx.set_xlabel("arc length from the crown (mm)")
 bx.set_ylabel("wall (mm)")
 bx.legend(fontsize=8)
@@ -81,4 +69,4 @@ bx.set_title("wall thickness along the profile")
 fig.tight_layout()
 fig.savefig(out / "section.png", dpi=120)
 (out / "bell.json").write_text(json.dumps(s, indent=2))
-print(f"wrote {out}/bell.stl, section.png, spectrum.png, sound.wav")
+print(f"wrote {out}/section.png, " + ", ".join(sorted(result.files)))

@@ -1,11 +1,12 @@
-"""A fish-shaped metallophone bar tuned by deforming its outline with a cage (paper Fig. 10, 12).
+"""A fish-shaped metallophone bar tuned by deforming its outline with a cage (Musialski et al.
+2016, Fig. 10, 12).
 
 The fish is cut from 8 mm aluminium plate; a cage of nine control points around it (15 design
 parameters after fixing rigid motion) bends its outline until the first three modes sound
 1200, 2900 and 3300 Hz. The thickness stays constant, so the bar is still laser-cut from plate,
 but the silhouette moves (compare with the thickness parameterization, which keeps it). Writes
-the picture of the rest and tuned outlines with their cages, the STL (mm), the spectrum plot and
-the struck sound.
+the result directory (bar.stl in mm, the spectrum plot, the struck sound) and a picture of the
+rest and tuned outlines with their cages.
 
     python docs/examples/fish_cage.py [--small] [--out DIR]
 
@@ -17,16 +18,11 @@ import json
 import os
 from pathlib import Path
 
-import matplotlib
+import numpy as np
+import torch
+from matplotlib.figure import Figure
 
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
-import torch  # noqa: E402
-import trimesh  # noqa: E402
-
-from designs.frequency import FrequencyProblem, run, write_outputs  # noqa: E402
-from fabrication.exporters import export  # noqa: E402
+from designs.frequency import Problem, Settings, run
 
 torch.set_default_dtype(torch.float64)
 parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
@@ -35,23 +31,19 @@ parser.add_argument("--out", default="out/fish_cage", help="output folder")
 args = parser.parse_args()
 small = args.small or os.environ.get("TORCHFEM_EXAMPLE_SMALL") == "1"
 out = Path(args.out)
-out.mkdir(parents=True, exist_ok=True)
 
-problem = FrequencyProblem(
+problem = Problem(
     shape="fish",
     length=0.2,
     thickness=0.008,
     modes="all",  # every elastic mode in order, as in the paper's fish
     param="cage",
     cage_points=9,
-    targets=(1200.0, 2900.0, 3300.0),
+    targets=[1200.0, 2900.0, 3300.0],
     mesh_size=0.02 if small else 0.01,
 )
-result = run(problem)
-bar, alpha = result.bar, result.alpha
-files = write_outputs(out, result)
-V, F = bar.surface(alpha)
-export(trimesh.Trimesh(V * 1000.0, F, process=False), out / "fish.stl")
+result = run(problem, Settings(progress=False), out=out)
+bar, alpha = result.model, result.alpha
 s = result.summary()
 print(
     "achieved "
@@ -61,7 +53,8 @@ print(
 )
 
 # the rest and the tuned bar with their cages, in millimetres
-fig, ax = plt.subplots(figsize=(7, 4))
+fig = Figure(figsize=(7, 4))
+ax = fig.subplots()
 for pts, cage, colour, label in (
     (bar.points, bar.cage.numpy(), "0.6", "input"),
     (
@@ -84,4 +77,4 @@ ax.set_title(
 fig.tight_layout()
 fig.savefig(out / "cage.png", dpi=120)
 (out / "fish_cage.json").write_text(json.dumps(s, indent=2))
-print(f"wrote {out}/cage.png, fish.stl, {Path(files['sound_wav']).name}")
+print(f"wrote {out}/cage.png, " + ", ".join(sorted(result.files)))

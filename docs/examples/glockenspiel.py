@@ -3,8 +3,8 @@
 Each bar is cut from aluminium plate (E = 69 GPa, ν = 0.33, ρ = 2700 kg/m³) along a rectangle
 and undercut by a thickness field (manifold harmonics of the outline); the subspace projection
 optimizer (Musialski et al. 2016) tunes its first three vertical bending modes to the note and
-its 4th and 10th harmonics. Writes per bar an STL (mm), a spectrum plot with the targets and the
-struck sound, then a melody played on all bars.
+its 4th and 10th harmonics. Writes per bar a result directory (bar.stl in mm, the spectrum plot
+with the targets and the struck sound), then a melody played on all bars.
 
     python docs/examples/glockenspiel.py [--small] [--out DIR]
 
@@ -18,11 +18,8 @@ from pathlib import Path
 
 import numpy as np
 import torch
-import trimesh
 
-from designs.frequency import FrequencyProblem, run, synthesize, write_outputs, write_wav
-from designs.frequency.sound import strike_amplitudes
-from fabrication.exporters import export
+from designs.frequency import Problem, Settings, run, synthesize, write_wav
 
 torch.set_default_dtype(torch.float64)
 parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
@@ -41,35 +38,26 @@ notes = (
 )
 report, sounds = {}, []
 for name, pitch in notes.items():
-    problem = FrequencyProblem(
+    problem = Problem(
         shape="bar",
-        targets=(pitch, 4 * pitch, 10 * pitch),
-        length=0.24 * np.sqrt(440.0 / pitch),
+        targets=[pitch, 4 * pitch, 10 * pitch],
+        length=0.24 * float(np.sqrt(440.0 / pitch)),
         width=0.04,
         thickness=0.01,
         mesh_size=0.012 if small else 0.008,
         n_harmonics=16,
     )
-    result = run(problem)
-    folder = out / name
-    files = write_outputs(folder, result)
-    V, F = result.bar.surface(result.alpha)
-    export(trimesh.Trimesh(V * 1000.0, F, process=False), folder / f"{name}.stl")
+    result = run(problem, Settings(progress=False), out=out / name)
     s = result.summary()
     report[name] = {k: s[k] for k in ("targets_hz", "achieved_hz", "max_rel_error", "time_s")}
     print(
         f"{name}: "
         + ", ".join(f"{f:.1f}" for f in result.achieved)
-        + f" Hz (max error {s['max_rel_error']:.2%}, {s['time_s']:.1f} s) -> {files['sound_wav']}"
+        + f" Hz (max error {s['max_rel_error']:.2%}, {s['time_s']:.1f} s) -> "
+        + str(result.files["sound.wav"])
     )
-    # the bar's partials, struck off-centre, for the melody
-    with torch.no_grad():
-        modes = result.bar.modes(result.alpha, len(result.frequencies))
-    lo, hi = result.bar.points.min(0), result.bar.points.max(0)
-    amp = strike_amplitudes(
-        result.bar, result.alpha, modes, (lo + hi) / 2 + [0.15 * (hi - lo)[0], 0]
-    )
-    sounds.append((result.frequencies, amp))
+    # the bar's partials with their strike amplitudes (a strike 15 % off centre), for the melody
+    sounds.append((result.frequencies, result.amplitudes))
 
 # a melody: every bar in turn, then back down
 rate, step = 44100, 0.35

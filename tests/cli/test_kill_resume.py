@@ -35,6 +35,13 @@ CASES = {
         "--exemplar-feature 10 --iterations 6,4 --copt-iterations 20,10 --no-cut".split(),
         2,
     ),
+    # Table 1's bar and targets on a coarse mesh from a random start: 5 outer iterations of
+    # LM in subspaces, each re-centring the thickness field (its shift is in the checkpoint)
+    "frequency": (
+        "frequency --targets 440,1760,4400,8000 --mesh-size 0.012 --start random --seed 1 "
+        "--start-amplitude 0.001 --no-sound".split(),
+        2,
+    ),
 }
 
 ENV = {**os.environ, "OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}

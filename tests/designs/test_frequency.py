@@ -4,9 +4,9 @@ import numpy as np
 import pytest
 import torch
 
+from designs.frequency import Problem, Settings, build_model, frequency_properties, run
 from designs.frequency.bar import ExtrudedBar
-from designs.frequency.outline import rectangle_mesh
-from designs.frequency.problem import FrequencyProblem, build_bar, frequency_properties, run
+from designs.frequency.outline import rectangle_mesh, star
 from torchfem.errors import TorchFEMError
 from torchfem.materials import Isotropic
 
@@ -44,9 +44,7 @@ def _area(pts, tri):
 def test_frequency_gradient_matches_finite_differences():
     """∂φ/∂α through assembly and the eigen-solve, against central differences (the two
     frequencies; the classification shortfalls that follow them are 0 on this bar)."""
-    p = FrequencyProblem(
-        length=0.2, width=0.04, mesh_size=0.02, n_harmonics=3, targets=(600.0, 2000.0)
-    )
+    p = Problem(length=0.2, width=0.04, mesh_size=0.02, n_harmonics=3, targets=[600.0, 2000.0])
     props = frequency_properties(p)
     a = torch.tensor([3e-4, -2e-4, 1e-4], requires_grad=True)
     phi = props(a)
@@ -64,72 +62,82 @@ def test_frequency_gradient_matches_finite_differences():
 
 def test_bar_tuned_to_a4_with_marimba_overtones():
     """The built-in aluminium bar reaches A4 with overtones 1 : 4 : 10 (440, 1760, 4400 Hz) in
-    its first three vertical bending modes, every target within 0.5 %."""
-    p = FrequencyProblem(
-        shape="bar", targets=(440.0, 1760.0, 4400.0), mesh_size=0.012, n_harmonics=16, max_evals=80
-    )
-    r = run(p)
+    its first three vertical bending modes, every target within the tolerance (0.1 %), in 7
+    evaluations (3 full-space + 4 subspace; 10 allowed). The optimizer finds the marimba
+    undercut: the middle of the bar about half as thick as its ends (measured 0.46)."""
+    p = Problem(shape="bar", targets=[440.0, 1760.0, 4400.0], mesh_size=0.012)
+    s = Settings(max_evals=80, progress=False)
+    r = run(p, s)
     assert r.optimizer.converged, r.optimizer.reason
-    assert np.abs(r.rel_errors).max() < 0.005
-    assert r.thickness.min() > p.bounds[0] and r.thickness.max() < p.bounds[1]
+    assert np.abs(r.rel_errors).max() <= s.tol
+    lo, hi = r.problem.bounds
+    assert r.thickness.min() > lo and r.thickness.max() < hi
     assert all(r.kinds[i] == "vertical" for i in r.counted)
-    assert r.optimizer.n_full <= r.optimizer.outer_iterations + 1
+    assert r.optimizer.n_full == r.optimizer.outer_iterations == r.iterations
+    assert r.optimizer.n_full + r.optimizer.n_sub <= 10
+    x = np.abs(r.model.points[:, 0])
+    centre, ends = r.thickness[x < 0.02].mean(), r.thickness[x > 0.1].mean()
+    assert centre < 0.6 * ends
+    assert r.summary()["mass_kg"] == pytest.approx(2700 * float(r.model.volume(r.alpha)))
 
 
 def test_locked_pair_reaches_one_frequency():
     """A square-section bar has (nearly) repeated bending pairs, vertical and lateral; locking
-    the first pair tunes it as one tone: mean to the target, split to zero."""
-    p = FrequencyProblem(
-        shape="bar",
-        length=0.2,
-        width=0.01,
-        thickness=0.01,
-        bounds=(0.004, 0.016),
-        mesh_size=0.01,
-        n_harmonics=8,
-        modes="all",
-        targets=(1250.0, 1250.0),
-        lock=((0, 1),),
-        max_evals=40,
-    )
-    r = run(p)
+    the first pair tunes it as one tone: mean to the target, split to zero (both within the
+    tolerance, relative to the target), in one outer iteration."""
+    p = Problem(
+        shape="bar", length=0.2, width=0.01, thickness=0.01, bounds=[0.004, 0.016],
+        mesh_size=0.01, n_harmonics=8, modes="all", targets=[1250.0, 1250.0],
+    )  # fmt: skip
+    assert p.resolved().lock == [(0, 1)]  # equal neighbouring targets are locked by default
+    s = Settings(max_evals=40, progress=False)
+    r = run(p, s)
     assert r.optimizer.converged, r.optimizer.reason
     f = r.achieved
-    assert abs(f.mean() - 1250) / 1250 < 1e-3
-    assert abs(f[1] - f[0]) / 1250 < 1e-3
+    assert abs(f.mean() - 1250) / 1250 <= s.tol
+    assert abs(f[1] - f[0]) / 1250 <= s.tol
+    assert r.summary()["locked_splits_hz"] == [pytest.approx(f[1] - f[0])]
+    assert r.optimizer.n_full + r.optimizer.n_sub <= 5  # measured 1 + 2
 
 
 def test_clear_errors(tmp_path):
     with pytest.raises(TorchFEMError, match="increasing"):
-        FrequencyProblem(targets=(440.0, 400.0))
+        Problem(targets=[440.0, 400.0])
+    with pytest.raises(TorchFEMError, match="at least 1 item"):
+        Problem(targets=[])
+    with pytest.raises(TorchFEMError, match="equal targets"):
+        Problem(targets=[440.0, 450.0], lock=[[0, 1]])
+    with pytest.raises(TorchFEMError, match="neighbouring"):
+        Problem(targets=[440.0, 440.0, 440.0], lock=[[0, 2]])
     with pytest.raises(FileNotFoundError):
-        FrequencyProblem(shape=str(tmp_path / "missing.csv"))
+        Problem(shape=str(tmp_path / "missing.csv"))
+    with pytest.raises(TorchFEMError, match="strictly inside"):
+        Problem(thickness=0.02)
+    with pytest.raises(TorchFEMError, match="lo < hi"):
+        Problem(bounds=[0.01, 0.002])
     with pytest.raises(TorchFEMError, match="symmetric"):
-        build_bar(FrequencyProblem(shape="fish", modes="vertical", length=0.2))
+        build_model(Problem(shape="fish", modes="vertical", length=0.2))
+    with pytest.raises(TorchFEMError, match="cuda"):  # not here, or not for these eigen-solves
+        run(Problem(), device="cuda")
 
 
 def test_polygon_file_outline(tmp_path):
-    """An outline from a CSV file (mm, with a header row) is triangulated over exactly its area
-    and meshed as a bar whose modes count in order."""
+    """An outline from a CSV file (mm, with a header row) gives the model of the same built-in
+    outline: the same vertices over exactly its area, and the same spectrum to 1e-3 (Delaunay
+    ties on the lattice may flip a few diagonals: measured 3e-4)."""
     from shapely.geometry import Polygon
 
-    from designs.frequency.outline import star
-
-    poly = star(80.0, 45.0, 5)  # mm
+    poly = star(80.0, 44.0, 5)  # mm: the built-in star of length 0.16 m
     path = tmp_path / "star.csv"
-    path.write_text("x,y\n" + "\n".join(f"{x},{y}" for x, y in poly))
-    p = FrequencyProblem(
-        shape=str(path),
-        outline_scale=1e-3,
-        modes="all",
-        mesh_size=0.02,
-        n_harmonics=4,
-        targets=(1000.0,),
-    )
-    bar = build_bar(p)
+    path.write_text("x,y\n" + "\n".join(f"{float(x)!r},{float(y)!r}" for x, y in poly))
+    common = dict(modes="all", mesh_size=0.02, n_harmonics=4, targets=[1000.0])
+    bar = build_model(Problem(shape=str(path), outline_scale=1e-3, **common))
+    ref = build_model(Problem(shape="star", length=0.16, **common))
     assert _area(bar.points, bar.triangles) == pytest.approx(Polygon(poly * 1e-3).area, rel=1e-9)
-    m = bar.modes(torch.zeros(4), 3)
-    assert (np.diff(m.frequencies.numpy()) >= 0).all() and m.frequencies[0] > 0
+    np.testing.assert_allclose(bar.points, ref.points, rtol=0, atol=1e-15)
+    assert len(bar.triangles) == len(ref.triangles)
+    f = bar.modes(torch.zeros(4), 3).frequencies
+    torch.testing.assert_close(f, ref.modes(torch.zeros(4), 3).frequencies, rtol=1e-3, atol=0)
 
 
 def test_block_mass_eigensolve_equals_full_mass():

@@ -1,16 +1,37 @@
 """Offset-surface frequency design of bells (Musialski et al. 2016, §5.1, §6.1)."""
 
+import numpy as np
 import pytest
 import torch
 import trimesh
 
-from designs.frequency.bell import BellProblem, bell_surface, build_bell, rim_amplitudes, run_bell
+from designs.frequency import (
+    Problem,
+    Settings,
+    bell_surface,
+    build_model,
+    frequency_properties,
+    rim_amplitudes,
+    run,
+)
 from torchfem.errors import TorchFEMError
 
-SMALL = dict(n_around=12, n_profile=5, n_harmonics=8, extra_modes=2)
+SMALL = dict(shape="bell", n_around=12, n_profile=5, n_harmonics=8)
+SPARE = Settings(extra_modes=2, progress=False)
 
 
 pytestmark = pytest.mark.usefixtures("one_thread")
+
+
+def test_bell_defaults_are_bronze_and_two_locked_pairs():
+    """shape="bell" switches the None fields to the bell's defaults (plates keep aluminium)."""
+    p = Problem(shape="bell").resolved()
+    assert (p.E, p.nu, p.density) == (105e9, 0.34, 8600.0)
+    assert p.targets == [1174.66, 1174.66, 2959.96, 2959.96] and p.lock == [(0, 1), (2, 3)]
+    assert (p.thickness, p.bounds, p.modes) == (0.003, [0.001, 0.008], "all")
+    bar = Problem(E=70e9).replace(shape="fish").resolved()
+    assert (bar.E, bar.density, bar.modes, bar.lock) == (70e9, 2700.0, "all", [])
+    assert Settings().spare_modes(p) == 4 and Settings().spare_modes(bar) == 8
 
 
 def test_bell_solid_is_the_shell_between_the_surfaces():
@@ -20,7 +41,7 @@ def test_bell_solid_is_the_shell_between_the_surfaces():
     V, F = bell_surface(n_around=12, n_profile=5)
     outer = trimesh.Trimesh(V, F, process=False)
     assert outer.is_winding_consistent and len(outer.faces) == 12 + 2 * 12 * 5
-    bell = build_bell(BellProblem(**SMALL))
+    bell = build_model(Problem(**SMALL))
     a = 2e-4 * torch.randn(bell.n_params)
     Vs, Fs = bell.surface(a)
     shell = trimesh.Trimesh(Vs, Fs, process=False)
@@ -35,14 +56,12 @@ def test_axisymmetric_bell_has_exact_pairs_and_mean_gradient():
     gradient of a pair's mean (the locked tone) matches central differences, and it vanishes
     for a non-axisymmetric harmonic (first-order perturbation: the trace of a cos kθ wall change
     over a pair is zero), so the optimizer's steps keep the pairs together."""
-    p = BellProblem(**SMALL)
-    bell = build_bell(p)
+    p = Problem(**SMALL)
+    bell = build_model(p)
     f = bell.modes(torch.zeros(bell.n_params), 4).frequencies
     assert abs(float(f[1] - f[0])) < 1e-8 * float(f[0])
     assert abs(float(f[3] - f[2])) < 1e-8 * float(f[2])
-    from designs.frequency.problem import FrequencyProperties
-
-    props = FrequencyProperties(bell, 4, "all", p.lock, 2)
+    props = frequency_properties(p, SPARE, bell)
     a = torch.zeros(bell.n_params, requires_grad=True)
     phi = props(a)
     (g,) = torch.autograd.grad(phi[0], a)
@@ -56,32 +75,43 @@ def test_axisymmetric_bell_has_exact_pairs_and_mean_gradient():
 
 
 def test_bell_tuned_to_two_locked_pairs():
-    """Two tones, each a locked pair: means within 0.5 % of the targets, splits below 0.1 %."""
-    base = build_bell(BellProblem(**SMALL)).modes(torch.zeros(8), 4).frequencies.numpy()
+    """Two tones, each a locked pair: means and splits within the tolerance (0.1 %), the wall
+    inside its bounds, in 5 evaluations (2 full + 3 subspace; 8 allowed). The bell stays round:
+    a pair's strike energy a₁² + a₂² is the same at any angle of the lip and in any basis of
+    the pair (the result's own amplitudes come from another eigen-solve)."""
+    base = build_model(Problem(**SMALL)).modes(torch.zeros(8), 4).frequencies.numpy()
     f1, f2 = 0.96 * base[0], 1.04 * base[2]
-    p = BellProblem(targets=(f1, f1, f2, f2), max_evals=40, **SMALL)
-    r = run_bell(p)
+    s = Settings(max_evals=40, extra_modes=2, progress=False)
+    r = run(Problem(targets=[f1, f1, f2, f2], **SMALL), s)
     assert r.optimizer.converged, r.optimizer.reason
     f = r.achieved
-    assert abs(f[:2].mean() - f1) / f1 < 5e-3 and abs(f[2:].mean() - f2) / f2 < 5e-3
-    assert abs(f[1] - f[0]) / f1 < 1e-3 and abs(f[3] - f[2]) / f2 < 1e-3
-    assert r.thickness.min() > p.bounds[0] and r.thickness.max() < p.bounds[1]
+    assert abs(f[:2].mean() - f1) / f1 <= s.tol and abs(f[2:].mean() - f2) / f2 <= s.tol
+    assert abs(f[1] - f[0]) / f1 <= s.tol and abs(f[3] - f[2]) / f2 <= s.tol
+    lo, hi = r.problem.bounds
+    assert r.thickness.min() > lo and r.thickness.max() < hi
+    assert r.optimizer.n_full + r.optimizer.n_sub <= 8
     with torch.no_grad():
-        amp = rim_amplitudes(r.bar, r.bar.modes(r.alpha, 4))
-    assert amp.shape == (4,) and amp.max() > 0
+        modes = r.model.modes(r.alpha, 4)
+    energy = [r.amplitudes[:2] ** 2, r.amplitudes[2:4] ** 2]
+    for angle in (0.0, 0.3, 1.1):
+        amp = rim_amplitudes(r.model, modes, angle)
+        np.testing.assert_allclose(amp[:2] @ amp[:2], energy[0].sum(), rtol=1e-8)
+        np.testing.assert_allclose(amp[2:] @ amp[2:], energy[1].sum(), rtol=1e-8)
 
 
 def test_bell_errors():
     with pytest.raises(TorchFEMError, match="equal targets"):
-        BellProblem(targets=(1000.0, 1100.0, 3000.0, 3000.0))
+        Problem(shape="bell", targets=[1000.0, 1100.0, 3000.0, 3000.0], lock=[[0, 1], [2, 3]])
     with pytest.raises(TorchFEMError, match="n_around"):
         bell_surface(n_around=4)
-    with pytest.raises(TorchFEMError, match="inside the bounds"):
-        build_bell(BellProblem(wall=0.02, **SMALL))
+    with pytest.raises(TorchFEMError, match="strictly inside the bounds"):
+        Problem(thickness=0.02, **SMALL)
+    with pytest.raises(TorchFEMError, match="wall thickness"):
+        Problem(param="cage", **SMALL)
     # two counted members of a degenerate pair with different targets cannot be reached: only
     # the pair's mean is differentiable, and the round bell keeps its pairs
     with pytest.raises(TorchFEMError, match="degenerate pair .*--lock 0,1"):
-        run_bell(BellProblem(targets=(1000.0, 1100.0), lock=(), **SMALL))
+        run(Problem(targets=[1000.0, 1100.0], **SMALL), SPARE)
 
 
 def test_cut_pair_is_dropped_without_warning():
@@ -90,9 +120,9 @@ def test_cut_pair_is_dropped_without_warning():
     cut member and return whole pairs only."""
     import warnings
 
-    from torchfem.linalg.eigen import ClusterCutWarning, eigsh
+    from torchfem.linalg import ClusterCutWarning, eigsh
 
-    bell = build_bell(BellProblem(**SMALL))
+    bell = build_model(Problem(**SMALL))
     a = torch.zeros(bell.n_params)
     with warnings.catch_warnings():
         warnings.simplefilter("error")
@@ -104,3 +134,5 @@ def test_cut_pair_is_dropped_without_warning():
     sigma = -1e-5 * float((pattern.diagonal(K) / pattern.diagonal(M)).max())
     with pytest.warns(ClusterCutWarning, match="continues beyond"):
         eigsh(pattern, K, M, 9, sigma=sigma, backend="splu")
+    pairs = eigsh(pattern, K, M, 9, sigma=sigma, backend="splu", cut_cluster="drop")
+    assert pairs.cut == (8,) and len(pairs.eigenvalues) == 8  # the 6 rigid modes, one pair

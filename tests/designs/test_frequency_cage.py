@@ -4,10 +4,10 @@ import numpy as np
 import pytest
 import torch
 
+from designs.frequency import Problem, Settings, build_model, frequency_properties, run
 from designs.frequency.bar import ExtrudedBar
 from designs.frequency.cage import CageBar, make_cage, mean_value_coordinates
 from designs.frequency.outline import fish, rectangle, rectangle_mesh, star, triangulate
-from designs.frequency.problem import FrequencyProblem, build_bar, frequency_properties, run
 from torchfem.errors import TorchFEMError
 from torchfem.harmonics import SoftClamp
 from torchfem.materials import Isotropic
@@ -40,7 +40,7 @@ def test_mean_value_coordinates_gradcheck():
 
 def test_cage_map_gradcheck_and_rigid_dofs():
     """α → outline points is differentiable (gradcheck); the design space plus the 3 rigid
-    motions span all 2n cage dofs (paper: 2n − 3 parameters)."""
+    motions span all 2n cage dofs (Musialski et al. 2016: 2n − 3 parameters)."""
     pts, tri = triangulate(fish(0.2), 0.03)
     cage = make_cage(fish(0.2), 9)
     bar = CageBar(pts, tri, ALU, cage, thickness=0.008)
@@ -91,7 +91,7 @@ def test_affine_cage_motion_gives_the_stretched_bar():
 
 
 def test_cage_frequency_gradient_matches_finite_differences():
-    p = FrequencyProblem(
+    p = Problem(
         shape="fish",
         length=0.2,
         modes="all",
@@ -99,10 +99,9 @@ def test_cage_frequency_gradient_matches_finite_differences():
         cage_points=6,
         thickness=0.008,
         mesh_size=0.03,
-        targets=(1200.0, 2800.0),
-        extra_modes=2,
+        targets=[1200.0, 2800.0],
     )
-    props = frequency_properties(p)
+    props = frequency_properties(p, Settings(extra_modes=2))
     m = props.bar.n_params
     a = (1e-3 * torch.randn(m)).requires_grad_(True)
     phi = props(a)
@@ -117,10 +116,11 @@ def test_cage_frequency_gradient_matches_finite_differences():
 
 
 def test_fish_cage_tuned_to_three_frequencies():
-    """Paper Table 3 setting: a fish-like bar in a 9-point cage (15 parameters), its first three
-    modes tuned with subspace projection; every target within 0.5 %, the outline moved while
-    the thickness stayed."""
-    p = FrequencyProblem(
+    """The setting of Musialski et al. 2016, Table 3: a fish-like bar in a 9-point cage (15
+    parameters), its first three modes tuned with subspace projection; every target within the
+    tolerance (0.1 %), the outline moved while the thickness stayed, and the result directory's
+    record holds both cages."""
+    p = Problem(
         shape="fish",
         length=0.2,
         modes="all",
@@ -128,22 +128,26 @@ def test_fish_cage_tuned_to_three_frequencies():
         cage_points=9,
         thickness=0.008,
         mesh_size=0.02,
-        targets=(1200.0, 2900.0, 3300.0),
-        extra_modes=3,
-        max_evals=60,
+        targets=[1200.0, 2900.0, 3300.0],
     )
-    r = run(p)
+    s = Settings(extra_modes=3, max_evals=60, progress=False)
+    r = run(p, s)
     assert r.optimizer.converged, r.optimizer.reason
-    assert np.abs(r.rel_errors).max() < 0.005
-    assert r.bar.n_params == 15 and np.allclose(r.thickness, 0.008)
-    moved = r.bar.outline_points(r.alpha) - torch.as_tensor(r.bar.points)
+    assert np.abs(r.rel_errors).max() <= s.tol
+    assert r.model.n_params == 15 and np.allclose(r.thickness, 0.008)
+    moved = r.model.outline_points(r.alpha) - torch.as_tensor(r.model.points)
     assert float(moved.norm(dim=1).max()) > 1e-3  # metres
-    assert r.bar.is_valid(r.alpha)
+    assert r.model.is_valid(r.alpha)
+    record = r.to_result()  # the result directory holds the rest and the tuned cage
+    assert record.fields["cage"].shape == record.fields["deformed_cage"].shape == (9, 2)
+    np.testing.assert_array_equal(
+        record.fields["deformed_cage"], r.model.deformed_cage(r.alpha).detach().numpy()
+    )
 
 
 def test_symmetric_cage_keeps_the_bar_symmetric():
-    p = FrequencyProblem(param="cage", cage_points=10, mesh_size=0.02, targets=(800.0,))
-    bar = build_bar(p)
+    p = Problem(param="cage", cage_points=10, mesh_size=0.02, targets=[800.0])
+    bar = build_model(p)
     assert bar.n_params == 2 * 4 + 2 - 1  # 4 mirrored pairs (x, y), 2 on-axis x, minus x shift
     a = 1e-3 * torch.randn(bar.n_params)
     x = bar.outline_points(a).numpy()
@@ -153,7 +157,7 @@ def test_symmetric_cage_keeps_the_bar_symmetric():
 
 def test_cage_errors():
     with pytest.raises(TorchFEMError, match="param"):
-        FrequencyProblem(param="mesh")
+        Problem(param="mesh")
     with pytest.raises(TorchFEMError, match="control points"):
         make_cage(fish(0.2), 2)
     pts, tri = triangulate(fish(0.2), 0.03)
@@ -166,6 +170,6 @@ def test_cage_errors():
     fold[1] = -0.25  # vertex 1 (upper front) swept 25 cm down, through the bar
     assert not bar.is_valid(fold)
     props = frequency_properties(
-        FrequencyProblem(shape="fish", modes="all", param="cage", targets=(1000.0,)), bar
+        Problem(shape="fish", modes="all", param="cage", targets=[1000.0]), model=bar
     )
     assert torch.isnan(props(fold)).all()  # the optimizer rejects such a step

@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 import torch
 
-from designs.frequency.problem import FrequencyProblem, build_bar, frequency_properties
+from designs.frequency import Problem, build_model, frequency_properties
 
 pytestmark = pytest.mark.usefixtures("one_thread")
 ROOT = Path(__file__).resolve().parents[2]
@@ -20,15 +20,9 @@ ROOT = Path(__file__).resolve().parents[2]
 #: Table 1's bar and targets (its first four vertical bending modes to 1 : 4 : 10 : 18.2) and
 #: random starts, on a coarse mesh (2.5k dofs) with 16 harmonics. The tuned bars have their
 #: first longitudinal mode near 8 kHz, where it veers with the fourth bending mode.
-SMALL_BAR = dict(
-    shape="bar",
-    targets=(440.0, 1760.0, 4400.0, 8000.0),
-    n_harmonics=16,
-    mesh_size=0.012,
-    max_evals=80,
-    start="random",
-    start_amplitude=0.001,
-)
+SMALL_BAR = dict(shape="bar", targets=[440.0, 1760.0, 4400.0, 8000.0], n_harmonics=16,
+                 mesh_size=0.012)  # fmt: skip
+STARTS = dict(max_evals=80, start="random", start_amplitude=0.001, progress=False)
 
 
 #: Runs the starts in a child process with single-threaded BLAS, as the benchmark does: on a
@@ -38,19 +32,21 @@ import json, sys
 import numpy as np, torch
 torch.set_default_dtype(torch.float64)
 torch.set_num_threads(1)
-from designs.frequency.problem import FrequencyProblem, run
-config, method, seeds = json.loads(sys.argv[1]), sys.argv[2], json.loads(sys.argv[3])
+from designs.frequency import Problem, Settings, run
+config, starts = json.loads(sys.argv[1]), json.loads(sys.argv[2])
+method, seeds = sys.argv[3], json.loads(sys.argv[4])
 out = []
 for seed in seeds:
-    p = FrequencyProblem(**config, method=method, subspace=True, seed=seed)
-    r = run(p)
-    share = r.bar.modes(r.alpha, 20, grad=False).vertical_share[r.counted]
+    p = Problem(**config)
+    s = Settings(**starts, method=method, subspace=True, seed=seed)
+    r = run(p, s)
+    share = r.model.modes(r.alpha, 20, grad=False).vertical_share[r.counted]
     out.append(dict(
         seed=seed, converged=bool(r.optimizer.converged), reason=r.optimizer.reason,
         rel_errors=r.rel_errors.tolist(), achieved=r.achieved.tolist(),
         counted=r.counted.tolist(),
         vertical=[i for i, k in enumerate(r.kinds) if k == "vertical"][:len(p.targets)],
-        share=share.tolist(), tol=p.tol, purity=p.purity,
+        share=share.tolist(), tol=s.tol, purity=p.purity,
     ))
 print(json.dumps(out))
 """
@@ -70,7 +66,7 @@ def test_every_random_start_converges(method):
         "OPENBLAS_NUM_THREADS": "1",
         "MKL_NUM_THREADS": "1",
     }
-    args = [json.dumps(SMALL_BAR), method, json.dumps(list(range(12, 19)))]
+    args = [json.dumps(SMALL_BAR), json.dumps(STARTS), method, json.dumps(list(range(12, 19)))]
     proc = subprocess.run(
         [sys.executable, "-c", _STARTS, *args],
         env=env,
@@ -97,8 +93,8 @@ def test_vertical_share_gradient_matches_finite_differences():
     """∂z/∂α of the z share of kinetic energy (bordered adjoint + bilinear modal energies)
     against central differences, for a clean bending mode, a torsion mode and a longitudinal
     mode of a random bar."""
-    p = FrequencyProblem(**{**SMALL_BAR, "n_harmonics": 6})
-    bar = build_bar(p)
+    p = Problem(**{**SMALL_BAR, "n_harmonics": 6})
+    bar = build_model(p)
     g = torch.Generator().manual_seed(3)
     a = ((2 * torch.rand(bar.n_params, generator=g, dtype=torch.float64) - 1) * 1e-3).detach()
     m = bar.modes(a, 14, grad=False)
@@ -127,7 +123,7 @@ def test_shortfalls_are_zero_on_a_clean_spectrum_and_positive_on_a_hybrid():
     spectrum is clean (all 0); a counted mode below the purity contributes purity − z with the
     gradient of −z, an even mode between counted ones above 1 − purity contributes z − (1 −
     purity)."""
-    p = FrequencyProblem(**{**SMALL_BAR, "n_harmonics": 6})
+    p = Problem(**{**SMALL_BAR, "n_harmonics": 6})
     props = frequency_properties(p)
     t, s = props.targets_and_scales(p.targets)
     torch.testing.assert_close(t[4:], torch.zeros(4, dtype=torch.float64))
@@ -137,9 +133,7 @@ def test_shortfalls_are_zero_on_a_clean_spectrum_and_positive_on_a_hybrid():
     assert phi.shape == (8,) and (phi[4:] == 0).all()
     # the same bar held to a purity it cannot meet: the first counted mode (z ≈ 0.99) falls
     # short of 0.999, and even modes between counted ones lie above 0.001
-    strict = frequency_properties(
-        FrequencyProblem(**{**SMALL_BAR, "n_harmonics": 6, "purity": 0.999})
-    )
+    strict = frequency_properties(Problem(**{**SMALL_BAR, "n_harmonics": 6, "purity": 0.999}))
     x = zero.clone().requires_grad_(True)
     phi = strict(x)
     m = strict.last
@@ -160,5 +154,5 @@ def test_purity_is_validated():
 
     for bad in (0.5, 1.0, -0.1, 0.3):
         with pytest.raises(TorchFEMError, match="purity"):
-            FrequencyProblem(purity=bad)
-    assert FrequencyProblem(purity=0).purity == 0
+            Problem(purity=bad)
+    assert Problem(purity=0).purity == 0

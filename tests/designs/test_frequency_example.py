@@ -1,4 +1,5 @@
-"""docs/examples/glockenspiel.py runs at reduced size and writes STL, a spectrum plot and WAVs."""
+"""The frequency examples in docs/examples run at reduced size and write what they say: result
+directories, STL, plots of the documented pixel sizes and WAVs."""
 
 import json
 import os
@@ -6,77 +7,63 @@ import subprocess
 import sys
 from pathlib import Path
 
+import matplotlib.image
 import pytest
 import trimesh
 from scipy.io import wavfile
 
-EXAMPLE = Path(__file__).parents[2] / "docs" / "examples" / "glockenspiel.py"
+EXAMPLES = Path(__file__).parents[2] / "docs" / "examples"
+ENV = {**os.environ, "TORCHFEM_EXAMPLE_SMALL": "1", "OMP_NUM_THREADS": "1",
+       "OPENBLAS_NUM_THREADS": "1"}  # fmt: skip
+
+
+def _example(name, out):
+    proc = subprocess.run(
+        [sys.executable, str(EXAMPLES / name), "--out", str(out)],
+        capture_output=True, text=True, env=ENV, timeout=600,
+    )  # fmt: skip
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    return proc.stdout
+
+
+def _pixels(path):
+    return matplotlib.image.imread(path).shape[:2]
 
 
 @pytest.mark.slow
 def test_glockenspiel_example(tmp_path):
-    env = {
-        **os.environ,
-        "TORCHFEM_EXAMPLE_SMALL": "1",
-        "OMP_NUM_THREADS": "1",
-        "OPENBLAS_NUM_THREADS": "1",
-    }
-    proc = subprocess.run(
-        [sys.executable, str(EXAMPLE), "--out", str(tmp_path)],
-        capture_output=True,
-        text=True,
-        env=env,
-        timeout=600,
-    )
-    assert proc.returncode == 0, proc.stderr[-2000:]
+    _example("glockenspiel.py", tmp_path)
     bar = tmp_path / "A4"
-    assert trimesh.load_mesh(bar / "A4.stl").is_watertight
-    assert (bar / "spectrum.png").stat().st_size > 1000
-    for wav in (bar / "sound.wav", tmp_path / "melody.wav"):
-        rate, pcm = wavfile.read(wav)
-        assert rate == 44100 and len(pcm) > rate
+    stl = trimesh.load_mesh(bar / "bar.stl")
+    assert stl.is_watertight and stl.extents[0] == pytest.approx(240.0)  # mm
+    assert _pixels(bar / "spectrum.png") == (352, 770)
+    rate, pcm = wavfile.read(bar / "sound.wav")
+    assert rate == 44100 and len(pcm) == 2 * rate
+    rate, pcm = wavfile.read(tmp_path / "melody.wav")  # one bar: one note, 0.35 s + 1.5 s
+    assert rate == 44100 and len(pcm) == int((0.35 + 1.5) * rate)
     rep = json.loads((tmp_path / "glockenspiel.json").read_text())
-    assert rep["A4"]["max_rel_error"] < 0.005
-
-
-CAGE_EXAMPLE = EXAMPLE.parent / "fish_cage.py"
+    assert rep["A4"]["max_rel_error"] <= 1e-3
+    assert json.loads((bar / "result.json").read_text())["summary"]["converged"]
 
 
 @pytest.mark.slow
 def test_fish_cage_example(tmp_path):
-    env = {**os.environ, "TORCHFEM_EXAMPLE_SMALL": "1", "OMP_NUM_THREADS": "1"}
-    proc = subprocess.run(
-        [sys.executable, str(CAGE_EXAMPLE), "--out", str(tmp_path)],
-        capture_output=True,
-        text=True,
-        env=env,
-        timeout=600,
-    )
-    assert proc.returncode == 0, proc.stderr[-2000:]
-    assert trimesh.load_mesh(tmp_path / "fish.stl").is_watertight
-    assert (tmp_path / "cage.png").stat().st_size > 1000
+    _example("fish_cage.py", tmp_path)
+    assert trimesh.load_mesh(tmp_path / "bar.stl").is_watertight
+    assert _pixels(tmp_path / "cage.png") == (480, 840)
     rep = json.loads((tmp_path / "fish_cage.json").read_text())
-    assert rep["max_rel_error"] < 0.005 and rep["converged"]
-
-
-BELL_EXAMPLE = EXAMPLE.parent / "bell.py"
+    assert rep["max_rel_error"] <= 1e-3 and rep["converged"] and rep["n_params"] == 15
 
 
 @pytest.mark.slow
 def test_bell_example(tmp_path):
-    env = {**os.environ, "TORCHFEM_EXAMPLE_SMALL": "1", "OMP_NUM_THREADS": "1"}
-    proc = subprocess.run(
-        [sys.executable, str(BELL_EXAMPLE), "--out", str(tmp_path)],
-        capture_output=True,
-        text=True,
-        env=env,
-        timeout=600,
-    )
-    assert proc.returncode == 0, proc.stderr[-2000:]
-    assert trimesh.load_mesh(tmp_path / "bell.stl").is_watertight
-    for name in ("section.png", "spectrum.png"):
-        assert (tmp_path / name).stat().st_size > 1000
+    _example("bell.py", tmp_path)
+    stl = trimesh.load_mesh(tmp_path / "bell.stl")
+    assert stl.is_watertight and stl.extents[0] == pytest.approx(100.0)  # mouth diameter, mm
+    assert _pixels(tmp_path / "section.png") == (432, 960)
+    assert _pixels(tmp_path / "spectrum.png") == (352, 770)
     rate, pcm = wavfile.read(tmp_path / "sound.wav")
-    assert rate == 44100 and len(pcm) > rate
+    assert rate == 44100 and len(pcm) == 3 * rate
     rep = json.loads((tmp_path / "bell.json").read_text())
-    assert rep["max_rel_error"] < 0.005 and rep["converged"]
+    assert rep["max_rel_error"] <= 1e-3 and rep["converged"]
+    assert max(abs(s) for s in rep["locked_splits_hz"]) < 1e-6

@@ -30,7 +30,9 @@ torch.set_num_threads(1)
 
 from designs.frequency import Problem, Settings  # noqa: E402
 from designs.frequency import run as run_frequency  # noqa: E402
-from designs.mass import MassProblem, egg, leaning_shape  # noqa: E402
+from designs.mass import Problem as MassProblem  # noqa: E402
+from designs.mass import Settings as MassSettings  # noqa: E402
+from designs.mass import egg, leaning_shape, top  # noqa: E402
 from designs.mass import run as run_mass  # noqa: E402
 
 
@@ -104,27 +106,28 @@ def frequency_table(model, base: dict, starts: int, algos=("lm", "qn")):
 
 def mass_table(repeats: int = 1):
     """Table 4 with the three mass objectives, 72 parameters, at the defaults of
-    :class:`~designs.mass.MassProblem`. A run converged when the optimizer met its tolerance
-    (not its budget, not stalled) and the result does what it should: the centre of mass over
-    the support (stand), neutral buoyancy within 1e-4 (float), the centre of mass closer to the
-    spin axis than at the start (spin). Times are the median of ``repeats`` runs."""
+    :class:`~designs.mass.Problem` and :class:`~designs.mass.Settings`. A run converged when
+    the optimizer met its tolerance (not its budget, not stalled) and the result does what it
+    should: the centre of mass over the support (stand), neutral buoyancy within 1e-4 (float),
+    the centre of mass closer to the spin axis than at the start (spin). Times are the median
+    of ``repeats`` runs."""
     rows = []
-    top = leaning_shape(height=30.0, radius=25.0, lean=0.1, subdivisions=3)
     cases = [
         ("Egg, 100 mm, PLA (float)", "float", egg()),
         ("Leaning egg (stand)", "stand", leaning_shape(lean=0.5)),
-        ("Squat top (spin)", "spin", top),
+        ("Squat top (spin)", "spin", top()),
     ]
     for model, objective, shape in cases:
         for subspace in (False, True):
-            p = MassProblem(objective, n_harmonics=72, subspace=subspace)
-            timed = [_timed(lambda p=p, shape=shape: run_mass(p, shape)) for _ in range(repeats)]
+            p = MassProblem(objective, shape, n_harmonics=72)
+            settings = MassSettings(subspace=subspace, progress=False)
+            timed = [_timed(lambda p=p, s=settings: run_mass(p, s)) for _ in range(repeats)]
             r = timed[0][0]
             wall = float(np.median([t[1] for t in timed]))
             cpu = float(np.median([t[2] for t in timed]))
             s = r.summary()
             if objective == "spin":
-                q0 = s["initial"]["properties"]
+                q0 = s["initial_properties"]
                 good = s["axis_offset"] < float(np.hypot(q0[0], q0[1]))
             else:
                 good = (

@@ -42,6 +42,9 @@ CASES = {
         "--start-amplitude 0.001 --no-sound".split(),
         2,
     ),
+    # Table 4's squat top hollowed to spin: 15 outer iterations of BFGS in subspaces, the
+    # curvature carried from one basis to the next
+    "mass": (["mass", "--objective", "spin", "--shape", "top"], 3),
 }
 
 ENV = {**os.environ, "OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}

@@ -55,7 +55,7 @@ def run(
     >>> from designs.frequency import Problem, Settings, run
     >>> result = run(Problem(targets=[900.0], mesh_size=0.02, n_harmonics=4),
     ...              Settings(progress=False))
-    >>> result.optimizer.converged, abs(result.rel_errors[0]) < 1e-3
+    >>> result.optimizer.converged, bool(abs(result.rel_errors[0]) < 1e-3)
     (True, True)
     """
     settings = Settings() if settings is None else settings

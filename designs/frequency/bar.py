@@ -2,9 +2,10 @@
 
 The top face is flat (z = 0, the struck face); the bottom is z = −t(x, y). The thickness per
 outline vertex is t = clamp(Γ α + s): Γ holds the first m manifold harmonics of the outline's
-triangulation, ``clamp`` the soft clamp into [t_min, t_max] (paper §5.3), s the re-centring
-shift. One layer of quadratic serendipity wedges through the thickness represents bending
-exactly to the element's order (quadratic displacement through the thickness).
+triangulation, ``clamp`` the soft clamp into [t_min, t_max] (Musialski et al. 2016, §5.3), s
+the re-centring shift. One layer of quadratic serendipity wedges through the thickness
+represents bending exactly to the element's order (quadratic displacement through the
+thickness).
 
 K and M are assembled on all dofs (a free bar: metallophone bars rest on cords at the nodal
 lines) and differentiated in the node coordinates by autograd, so ∂λ/∂α flows through the
@@ -113,7 +114,8 @@ class ExtrudedBar:
         return True
 
     def recentre(self, alpha: torch.Tensor) -> torch.Tensor:
-        """Make the current thickness the clamp's origin (paper §5.3); returns α = 0."""
+        """Make the current thickness the clamp's origin (Musialski et al. 2016, §5.3); returns
+        α = 0."""
         self.shift = self.clamp.inverse(self.thickness(alpha.detach()))
         return torch.zeros_like(alpha)
 

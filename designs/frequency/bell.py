@@ -164,7 +164,7 @@ class OffsetSolid(ExtrudedBar):
 
 def rim_amplitudes(bell: OffsetSolid, modes, angle: float = 0.0) -> np.ndarray:
     """Strike amplitudes a_i = |v_i · e_r| at the outer mouth vertex nearest ``angle`` (rad):
-    a clapper hits the rim radially (paper §6.1: a_i = Fᵀ|v_i|)."""
+    a clapper hits the rim radially (Musialski et al. 2016, §6.1: a_i = Fᵀ|v_i|)."""
     x = bell.points
     rim = np.flatnonzero(np.isclose(x[:, 2], x[:, 2].min()))
     k = rim[np.argmin(np.abs(np.angle(np.exp(1j * (np.arctan2(x[rim, 1], x[rim, 0]) - angle)))))]

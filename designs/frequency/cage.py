@@ -9,9 +9,9 @@ mirror-symmetric cage and ``symmetric=True`` only symmetric cage motions are kep
 is then the x translation). The plate thickness stays constant, so the bar is still cut from
 plate, but its silhouette changes.
 
-Each free cage displacement goes through the soft clamp into ±``bound`` (paper §5.3), which keeps
-the cage from folding; a deformation that would still invert a triangle is reported by
-:meth:`CageBar.is_valid` so the optimizer rejects the step.
+Each free cage displacement goes through the soft clamp into ±``bound`` (Musialski et al. 2016,
+§5.3), which keeps the cage from folding; a deformation that would still invert a triangle is
+reported by :meth:`CageBar.is_valid` so the optimizer rejects the step.
 """
 
 from __future__ import annotations
@@ -160,7 +160,7 @@ class CageBar(ExtrudedBar):
         return torch.full((len(self.points),), self.plate, dtype=alpha.dtype, device=alpha.device)
 
     def recentre(self, alpha: torch.Tensor) -> torch.Tensor:
-        """Make the current cage the clamp's origin (paper §5.3); returns α = 0."""
+        """Make the current cage the clamp's origin (Musialski et al. 2016, §5.3); returns α = 0."""
         # clamp(0 + s') = clamp(α + s): the same cage, expressed from α = 0
         self.shift = (alpha.detach() + self.shift.to(alpha)).clone()
         return torch.zeros_like(alpha)

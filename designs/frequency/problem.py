@@ -129,7 +129,7 @@ class Problem(Config):
         v = {**{k: getattr(self, k) for k in ("targets", "lock", "bounds", "thickness")},
              **self._defaults()}  # fmt: skip
         _check_targets(v["targets"], v["lock"])
-        if self.shape not in SHAPES and not Path(self.shape).is_file():
+        if self.shape not in SHAPES and not _is_file(self.shape):
             raise FileNotFoundError(f"shape file not found: {self.shape}")
         if self.is_bell and (self.param != "thickness" or self.modes == "vertical"):
             raise TorchFEMError(
@@ -160,6 +160,14 @@ class Problem(Config):
         if isinstance(shape, str) and shape not in SHAPES and not Path(shape).is_absolute():
             data["shape"] = str((path.parent / shape).resolve())
         return cls.from_dict(data, source=str(path))
+
+
+def _is_file(name: str) -> bool:
+    """Whether ``name`` is a file (False for names the file system refuses, e.g. too long)."""
+    try:
+        return Path(name).is_file()
+    except OSError:
+        return False
 
 
 def _check_targets(targets, lock) -> None:

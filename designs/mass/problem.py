@@ -88,7 +88,7 @@ class Problem(Config):
                 f"{', '.join(SHAPE_NAMES)}, or a trimesh.Trimesh"
             )
         if isinstance(self.shape, str) and self.shape not in SHAPE_NAMES:
-            if not Path(self.shape).is_file():
+            if not _is_file(self.shape):
                 raise FileNotFoundError(f"shape file not found: {self.shape}")
         n = 2 if self.objective == "stand" else 3
         if self.weights is not None and len(self.weights) != n:
@@ -136,6 +136,14 @@ class Problem(Config):
             else (self.shape)
         )
         return load_surface(shape)
+
+
+def _is_file(name: str) -> bool:
+    """Whether ``name`` is a file (False for names the file system refuses, e.g. too long)."""
+    try:
+        return Path(name).is_file()
+    except OSError:
+        return False
 
 
 def _is_mesh(value) -> bool:

@@ -31,9 +31,19 @@ def load_surface(path_or_mesh):
         p = Path(path_or_mesh)
         if not p.exists():
             raise FileNotFoundError(f"shape file not found: {p}")
-        mesh = trimesh.load_mesh(p, process=True)
+        try:
+            mesh = trimesh.load_mesh(p, process=True)
+        except OSError:
+            raise
+        except Exception as exc:  # an unknown suffix or a corrupt file: trimesh's many errors
+            raise TorchFEMError(
+                f"{str(p)!r} is not a surface file trimesh can read (STL, OBJ, PLY, OFF, GLB …): "
+                f"{type(exc).__name__}: {exc}".replace("\n", " ")
+            ) from None
         if not isinstance(mesh, trimesh.Trimesh):
             raise TorchFEMError(f"{p} does not hold a single triangle mesh")
+    if len(mesh.faces) == 0:
+        raise TorchFEMError("the surface holds no triangles: mass objectives need a closed surface")
     if not mesh.is_watertight:
         broken = trimesh.repair.broken_faces(mesh)
         raise TorchFEMError(
@@ -59,8 +69,9 @@ class OffsetShell:
     max_fraction : largest wall as a fraction of the inner distance along −ν (< 0.5).
     initial : initial wall as a fraction between min and max wall (0.5: the clamp's centre).
     smoothing : iterations of neighbour averaging of the vertex normals for the offset
-        directions ν (a discrete stand-in for the smoothed mean-curvature-flow field of the
-        paper: directions bend towards the inside at sharp rims, so inner walls do not cross).
+        directions ν (a discrete stand-in for the smoothed mean-curvature-flow field of
+        Musialski et al. 2016: directions bend towards the inside at sharp rims, so inner walls
+        do not cross).
     """
 
     def __init__(
@@ -111,7 +122,7 @@ class OffsetShell:
         return self.clamp(self.basis.to(alpha) @ alpha + self.shift.to(alpha))
 
     def recentre(self, alpha: torch.Tensor) -> torch.Tensor:
-        """Re-centre the clamp on the current walls (paper §5.3); returns α = 0."""
+        """Re-centre the clamp on the current walls (Musialski et al. 2016, §5.3); returns α = 0."""
         self.shift = self.clamp.inverse(self.wall(alpha.detach()))
         return torch.zeros_like(alpha)
 

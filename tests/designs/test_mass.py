@@ -117,6 +117,12 @@ def test_clear_errors(tmp_path):
         OffsetShell(open_box)
     with pytest.raises(FileNotFoundError):
         OffsetShell(tmp_path / "missing.stl")
+    (tmp_path / "notes.toml").write_text("a = 1\n")
+    with pytest.raises(TorchFEMError, match="not a surface file trimesh can read"):
+        OffsetShell(tmp_path / "notes.toml")
+    (tmp_path / "empty.stl").write_bytes(b"")
+    with pytest.raises(TorchFEMError, match="no triangles"):
+        OffsetShell(tmp_path / "empty.stl")
     with pytest.raises(FileNotFoundError, match="shape file not found"):
         Problem(shape=str(tmp_path / "missing.stl"))
     with pytest.raises(TorchFEMError, match="objective = 'juggle'"):

@@ -34,6 +34,7 @@ nav:
       - Getting started: guide/getting-started.md
       - Result directories: results.md
       - When things go wrong: troubleshooting.md
+      - Writing a design method: guide/new-method.md
   - Physics:
       - Elements and meshes: elements.md
       - Modal analysis: modal.md

@@ -138,10 +138,10 @@ def test_shortfalls_are_zero_on_a_clean_spectrum_and_positive_on_a_hybrid():
     phi = strict(x)
     m = strict.last
     c = strict.counted(m).tolist()
-    assert float(phi[4]) == pytest.approx(0.999 - m.vertical_share[c[0]], rel=1e-9)
+    assert float(phi[4].detach()) == pytest.approx(0.999 - m.vertical_share[c[0]], rel=1e-9)
     between = [j for j in range(c[0] + 1, c[1]) if m.even[j] and m.vertical_share[j] > 0.001]
     expected = 0.999 - m.vertical_share[c[1]] + sum(m.vertical_share[j] - 0.001 for j in between)
-    assert float(phi[5]) == pytest.approx(expected, rel=1e-9)
+    assert float(phi[5].detach()) == pytest.approx(expected, rel=1e-9)
     (grad,) = torch.autograd.grad(phi[4], x)
     y = zero.clone().requires_grad_(True)
     (gz,) = torch.autograd.grad(strict.bar.vertical_share_with_grad(y, m, c[0]), y)

@@ -15,7 +15,7 @@ import importlib
 from collections.abc import Callable
 from dataclasses import dataclass
 
-from .options import add_fields, cli_fields, given, option_name
+from .options import add_aliases, add_fields, cli_fields, given, option_name
 from .output import emit
 
 __all__ = ["DesignCommand"]
@@ -34,8 +34,11 @@ class DesignCommand:
     default : the built-in used when neither ``--problem`` nor ``--config`` is given.
     sizes : integer keywords of ``builtin()`` offered as options (``nelx`` …).
     skip : problem fields kept off the command line (tables, masks: TOML only).
+    aliases : extra option names of problem or settings fields, ``(("--harmonics",
+        "n_harmonics"), …)``, parsed like the field's own option.
     options : adds method-specific options to the parser.
-    adjust : ``(args, problem) -> problem`` applying those options.
+    changes : ``args -> dict`` of problem fields set by those options; applied with the
+        generated options in one step, so the problem is checked once, with everything given.
     report : ``(result, args) -> dict`` for the printed summary (default ``result.summary()``).
     """
 
@@ -47,8 +50,9 @@ class DesignCommand:
     default: str | None = None
     sizes: tuple[str, ...] = ()
     skip: tuple[str, ...] = ()
+    aliases: tuple[tuple[str, str], ...] = ()
     options: Callable | None = None
-    adjust: Callable | None = None
+    changes: Callable | None = None
     report: Callable | None = None
 
     def register(self, sub, *, full: bool = True) -> None:
@@ -73,6 +77,8 @@ class DesignCommand:
             source.add_argument(
                 option_name(size), dest=size, type=int, metavar="N", help="built-in size"
             )
+        if self.aliases:
+            add_aliases(p, self.aliases, design.Problem, design.Settings)
         if self.options is not None:
             self.options(p)
         add_fields(
@@ -106,9 +112,9 @@ class DesignCommand:
             problem = design.builtin(getattr(args, "problem", None) or self.default, **sizes)
         else:
             problem = design.Problem()
-        if self.adjust is not None:
-            problem = self.adjust(args, problem)
         changes = given(args, cli_fields(design.Problem, self.skip))
+        if self.changes is not None:
+            changes.update(self.changes(args))
         return problem.replace(**changes) if changes else problem
 
     def run(self, args) -> int:

@@ -14,7 +14,7 @@ import types
 import typing
 from typing import Annotated, Literal
 
-__all__ = ["add_fields", "cli_fields", "given", "option_name"]
+__all__ = ["add_aliases", "add_fields", "cli_fields", "given", "option_name"]
 
 _SCALARS = (int, float, str)
 
@@ -54,6 +54,19 @@ def add_fields(
             text = f"{text} (default: {_show(default)})" if text else f"default: {_show(default)}"
         target.add_argument(
             option_name(name), dest=name, default=None, help=text.replace("%", "%%"), **spec
+        )
+
+
+def add_aliases(parser, aliases, *classes) -> None:
+    """Extra option names for fields of ``classes`` (``{"--harmonics": "n_harmonics"}``), each
+    parsed like the field's own option and stored in the same place."""
+    specs = {}
+    for cls in classes:
+        specs.update(cli_fields(cls))
+    group = parser.add_argument_group("short names")
+    for alias, name in dict(aliases).items():
+        group.add_argument(
+            alias, dest=name, default=None, help=f"same as {option_name(name)}", **specs[name]
         )
 
 

@@ -6,35 +6,25 @@ from __future__ import annotations
 from .method import DesignCommand
 
 #: Short option names kept beside the generated ones (``--harmonics`` for ``--n-harmonics`` …).
-ALIASES = {
-    "--harmonics": "n_harmonics",
-    "--around": "n_around",
-    "--rings": "n_profile",
-    "--youngs-modulus": "E",
-    "--poisson-ratio": "nu",
-}
+ALIASES = (
+    ("--harmonics", "n_harmonics"),
+    ("--around", "n_around"),
+    ("--rings", "n_profile"),
+    ("--youngs-modulus", "E"),
+    ("--poisson-ratio", "nu"),
+)
 
 
-def add_short_options(parser, problem_class, aliases: dict) -> None:
-    """The ``aliases`` (option -> field of ``problem_class``) with the field's own parsing, and
-    ``--full`` for ``--no-subspace``."""
-    from .options import cli_fields, option_name
-
-    specs = cli_fields(problem_class)
-    group = parser.add_argument_group("short names")
-    for alias, name in aliases.items():
-        help_ = f"same as {option_name(name)}"
-        group.add_argument(alias, dest=name, default=None, help=help_, **specs[name])
-    group.add_argument(
+def full_option(parser) -> None:
+    """``--full``: the same as ``--no-subspace`` (optimize all parameters at once)."""
+    parser.add_argument(
         "--full", dest="subspace", action="store_false", default=None,
         help="same as --no-subspace: optimize all parameters",
     )  # fmt: skip
 
 
 def _options(parser) -> None:
-    from designs.frequency import Problem
-
-    add_short_options(parser, Problem, ALIASES)
+    full_option(parser)
     parser.add_argument(
         "--lock",
         action="append",
@@ -44,17 +34,12 @@ def _options(parser) -> None:
     )
 
 
-def _adjust(args, problem):
-    """``--lock i,j`` (repeatable) as the problem's lock pairs. The other field options are
-    applied with them (the command applies them again after this hook): locked pairs are checked
-    against the targets, which may come from ``--targets``."""
-    from designs.frequency import Problem
+def _lock(args) -> dict:
+    """``--lock i,j`` (repeatable) as the problem's lock pairs."""
     from torchfem.errors import TorchFEMError
 
-    from .options import cli_fields, given
-
     if not args.lock:
-        return problem
+        return {}
     pairs = []
     for text in args.lock:
         try:
@@ -62,7 +47,7 @@ def _adjust(args, problem):
         except ValueError:
             raise TorchFEMError(f"--lock must be two mode indices i,j, got {text!r}") from None
         pairs.append([i, j])
-    return problem.replace(lock=pairs, **given(args, cli_fields(Problem, ("lock",))))
+    return {"lock": pairs}
 
 
 COMMAND = DesignCommand(
@@ -76,6 +61,7 @@ COMMAND = DesignCommand(
     "docs/frequency.md) or the options below. Writes the result directory, bar.stl or "
     "bell.stl, spectrum.json, spectrum.png and sound.wav.",
     skip=("lock",),
+    aliases=ALIASES,
     options=_options,
-    adjust=_adjust,
+    changes=_lock,
 )

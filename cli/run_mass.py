@@ -4,13 +4,11 @@
 from __future__ import annotations
 
 from .method import DesignCommand
-from .run_frequency import add_short_options
+from .run_frequency import full_option
 
 
 def _options(parser) -> None:
-    from designs.mass import Problem
-
-    add_short_options(parser, Problem, {"--harmonics": "n_harmonics"})
+    full_option(parser)
     parser.add_argument(
         "--shape",
         help="the closed surface: a file (STL, OBJ, PLY, …) or built-in: leaning, egg, top "
@@ -18,8 +16,8 @@ def _options(parser) -> None:
     )
 
 
-def _adjust(args, problem):
-    return problem if args.shape is None else problem.replace(shape=args.shape)
+def _shape(args) -> dict:
+    return {} if args.shape is None else {"shape": args.shape}
 
 
 COMMAND = DesignCommand(
@@ -31,6 +29,7 @@ COMMAND = DesignCommand(
     "2016; Bächer et al. 2014, Spin-It). Start from --config FILE.toml (see docs/mass.md) or "
     "the options below. Writes the result directory and shape.stl.",
     skip=("shape",),
+    aliases=(("--harmonics", "n_harmonics"),),
     options=_options,
-    adjust=_adjust,
+    changes=_shape,
 )

@@ -98,6 +98,41 @@ def cases(paths) -> dict:
             "fresh",
             0.1,
         ),  # fmt: skip
+        "run frequency": (
+            [
+                "run",
+                "frequency",
+                "--mesh-size",
+                "0.03",
+                "--harmonics",
+                "8",
+                "--max-evals",
+                "1",
+                "--no-sound",
+            ],
+            ("--json", "--out"),
+            120.0,
+            "fresh",
+            0.1,
+        ),  # fmt: skip
+        "run mass": (
+            [
+                "run",
+                "mass",
+                "--objective",
+                "stand",
+                "--harmonics",
+                "8",
+                "--max-evals",
+                "1",
+                "--max-outer",
+                "1",
+            ],
+            ("--json", "--out"),
+            120.0,
+            "fresh",
+            0.1,
+        ),  # fmt: skip
         "export": (["export", results], ("--json",), 120.0, None, 0.1),
         "render": (["render", results], ("--json",), 60.0, None, 0.1),
         "demo": (["demo"], ("--json", "--out"), 30.0, "bad", 0.5),
@@ -107,7 +142,13 @@ def cases(paths) -> dict:
 
 
 #: design packages whose Problem reads TOML files
-READERS = ("designs.compliance", "designs.material", "designs.appearance")
+READERS = (
+    "designs.compliance",
+    "designs.material",
+    "designs.appearance",
+    "designs.frequency",
+    "designs.mass",
+)
 
 
 def _subparser(words):
@@ -154,6 +195,8 @@ def paths(tmp_path_factory):
         "run compliance",
         "run material",
         "run appearance",
+        "run frequency",
+        "run mass",
         "export",
         "render",
         "demo",
@@ -212,7 +255,7 @@ def test_config_reader_fuzz(module, tmp_path):
         path.write_text(to_toml(data), encoding="utf-8")
         try:
             problem = design.Problem.from_toml(path)
-        except TorchFEMError as exc:
+        except (TorchFEMError, OSError) as exc:  # OSError: a file the table names is missing
             message = str(exc)
             assert "\n" not in message.strip() and message, message
         else:

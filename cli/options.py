@@ -10,9 +10,8 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
-import types
 import typing
-from typing import Annotated, Literal
+from typing import Literal
 
 __all__ = ["add_aliases", "add_fields", "cli_fields", "given", "option_name"]
 
@@ -103,18 +102,10 @@ def _spec(tp) -> dict | None:
 
 
 def _strip(tp):
-    """Without ``Annotated`` and ``Optional``."""
-    while True:
-        origin = typing.get_origin(tp)
-        if origin is Annotated:
-            tp = typing.get_args(tp)[0]
-        elif origin in (typing.Union, types.UnionType):
-            options = [a for a in typing.get_args(tp) if a is not type(None)]
-            if len(options) != 1:
-                return tp
-            tp = options[0]
-        else:
-            return tp
+    """Without ``Annotated`` and ``Optional`` (the validation layer's rule)."""
+    from designs.config import strip_type
+
+    return strip_type(tp)
 
 
 def _choices(tp):

@@ -3,27 +3,14 @@
 from __future__ import annotations
 
 import json
-import math
 import sys
-from typing import Any
-
-
-def _plain(value: Any) -> Any:
-    """JSON-safe version of numpy/torch scalars and arrays; non-finite floats become null."""
-    if hasattr(value, "tolist"):
-        value = value.tolist()
-    if isinstance(value, dict):
-        return {str(k): _plain(v) for k, v in value.items()}
-    if isinstance(value, list | tuple):
-        return [_plain(v) for v in value]
-    if isinstance(value, float) and not math.isfinite(value):
-        return None
-    return value
 
 
 def emit(result: dict, as_json: bool, title: str = "") -> None:
     """Print ``result``: as one JSON object on stdout, or as an aligned key/value table."""
-    result = _plain(result)
+    from designs.result import json_safe
+
+    result = json_safe(result)
     if as_json:
         json.dump(result, sys.stdout, allow_nan=False)
         sys.stdout.write("\n")

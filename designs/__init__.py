@@ -1,5 +1,5 @@
 """Design methods built on torchfem. Each returns a result that :func:`save` writes as a result
-directory (``docs/results.md``).
+directory (``docs/results.md``); ``run(..., out=DIR)`` does it at the end of the run.
 
 The methods are imported on first use (``designs.compliance`` imports no other method), so a
 script or a CLI call pays only for the method it runs.
@@ -8,7 +8,7 @@ script or a CLI call pays only for the method it runs.
 from importlib import import_module
 
 METHODS = ("appearance", "compliance", "frequency", "mass", "material")
-_RESULT = ("FORMAT_VERSION", "Result", "save", "write_result")
+_RESULT = ("FORMAT_VERSION", "Result", "save")
 
 __all__ = [*_RESULT, *METHODS]
 

@@ -55,6 +55,7 @@ __all__ = [
     "UnitInterval",
     "field_help",
     "load_toml",
+    "resolve_file",
 ]
 
 #: A fraction in (0, 1] (volume bounds, move limits).
@@ -131,6 +132,16 @@ def load_toml(path) -> dict:
         raise TorchFEMError(f"{str(path)!r} is not a UTF-8 text file") from None
     except tomllib.TOMLDecodeError as exc:
         raise TorchFEMError(f"{str(path)!r} is not valid TOML: {exc}") from None
+
+
+def resolve_file(data: dict, key: str, toml_path, keep=()) -> dict:
+    """``data`` (a TOML file's tables) with the file named by ``data[key]`` found relative to
+    the TOML file's folder, as a user expects; a name in ``keep`` (a built-in shape, a
+    procedural exemplar) and an absolute path stay as they are."""
+    name = data.get(key)
+    if isinstance(name, str) and name not in keep and not Path(name).is_absolute():
+        data = {**data, key: str((Path(toml_path).parent / name).resolve())}
+    return data
 
 
 # ---------------------------------------------------------------------------------------------
@@ -236,14 +247,22 @@ def _nested_class(tp, loc):
 
 
 def _unwrap(tp):
-    """``tp`` without ``Annotated`` and ``Optional`` (a dataclass member of a union first)."""
+    """``tp`` without ``Annotated`` and ``Optional``, a union narrowed to its dataclass member."""
+    return strip_type(tp, prefer=_contains_dataclass)
+
+
+def strip_type(tp, prefer=None):
+    """A field type without ``Annotated`` and ``Optional`` (``X | None`` becomes ``X``). A union
+    of several types stays as it is, unless ``prefer`` picks one of them (or then the first)."""
     while True:
         origin = typing.get_origin(tp)
         if origin is Annotated:
             tp = typing.get_args(tp)[0]
         elif origin in (typing.Union, types.UnionType):
             options = [a for a in typing.get_args(tp) if a is not type(None)]
-            tp = next((a for a in options if _contains_dataclass(a)), options[0])
+            if len(options) > 1 and prefer is None:
+                return tp
+            tp = next((a for a in options if prefer(a)), options[0]) if prefer else options[0]
         else:
             return tp
 

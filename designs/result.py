@@ -1,11 +1,15 @@
-"""The result of a design run and its directory writer (format version 1, ``docs/results.md``).
+"""Result directories (format version 1, ``docs/results.md``): the one way a design run is
+written.
 
-Every design returns a :class:`Result`; :func:`write_result` (or :meth:`Result.save`) writes
-``result.npz`` and ``result.json`` atomically (temporary file in the same folder, then rename).
+Every design's result has ``to_result()``, the directory's record (a :class:`Result`), and
+``outputs()``, the files beside it; :func:`save` writes both, ``result.npz`` and ``result.json``
+atomically (temporary file in the same folder, then rename). A run with ``out`` ends with
+:func:`finish`, which saves and sets the result's ``path`` and ``files``.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import io
 import json
 import math
@@ -22,6 +26,8 @@ FORMAT_VERSION = 1
 __all__ = [
     "FORMAT_VERSION",
     "Result",
+    "finish",
+    "json_safe",
     "output_dir",
     "save",
     "versions",
@@ -88,19 +94,16 @@ class Result:
     def grid_shape(self) -> tuple[int, ...]:
         return tuple(self.density.shape)
 
-    def save(self, path) -> Path:
-        """Write this result to directory ``path`` (created if needed); returns the path."""
-        return write_result(path, self)
 
-
-def _plain(value):
-    """JSON-safe copy: numpy/torch scalars and arrays to lists, non-finite floats to None."""
+def json_safe(value):
+    """JSON-safe copy: numpy/torch scalars and arrays to lists, paths to strings, non-finite
+    floats to None (JSON has no NaN)."""
     if hasattr(value, "tolist"):
         value = value.tolist()
     if isinstance(value, dict):
-        return {str(k): _plain(v) for k, v in value.items()}
+        return {str(k): json_safe(v) for k, v in value.items()}
     if isinstance(value, list | tuple):
-        return [_plain(v) for v in value]
+        return [json_safe(v) for v in value]
     if isinstance(value, Path):
         return str(value)
     if isinstance(value, float) and not math.isfinite(value):
@@ -157,7 +160,7 @@ def write_result(path, result: Result) -> Path:
         "fields": descriptions,
         "length_unit": result.length_unit,
     }
-    text = json.dumps(_plain(meta), indent=2, allow_nan=False)
+    text = json.dumps(json_safe(meta), indent=2, allow_nan=False)
     # npz first: a reader that finds result.json always finds the arrays it describes
     write_atomic(path / "result.npz", buf.getvalue())
     write_atomic(path / "result.json", text.encode("utf-8"))
@@ -191,3 +194,12 @@ def save(result, out) -> dict[str, Path]:
         write(out / name)
         files[name] = out / name
     return files
+
+
+def finish(result, out):
+    """The run's last step: ``result`` as it is without ``out``, else written to the result
+    directory ``out`` (:func:`save`) and returned with its ``path`` and ``files`` set."""
+    if out is None:
+        return result
+    files = save(result, out)
+    return dataclasses.replace(result, path=Path(out), files=files)

@@ -29,6 +29,7 @@ from ..config import (
     PositiveInt,
     UnitInterval,
     load_toml,
+    resolve_file,
 )
 from .exemplars import PROCEDURAL
 
@@ -79,13 +80,6 @@ class Region(Config):
 
     def check(self):
         _check_box(self.box, "a passive")
-
-
-def _exemplar_path(name: str, base: Path | None) -> str:
-    """A procedural name as is; an image path relative to ``base`` (a TOML file's folder)."""
-    if name in PROCEDURAL or base is None or Path(name).is_absolute():
-        return name
-    return str((base / name).resolve())
 
 
 @dataclass
@@ -181,8 +175,7 @@ class Problem(Config):
         ``shape`` resizes; an exemplar image path is relative to the file)."""
         path = Path(path)
         data = load_toml(path)
-        if isinstance(data.get("exemplar"), str):
-            data["exemplar"] = _exemplar_path(data["exemplar"], path.parent)
+        data = resolve_file(data, "exemplar", path, keep=PROCEDURAL)
         base = data.pop("base", None)
         if base is None:
             return cls.from_dict(data, source=str(path))

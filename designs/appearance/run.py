@@ -14,7 +14,6 @@ import dataclasses
 import sys
 import time
 from dataclasses import dataclass
-from pathlib import Path
 
 import numpy as np
 import torch
@@ -24,7 +23,7 @@ from torchfem.errors import TorchFEMError
 
 from ..checkpoint import Checkpoints
 from ..resources import check_memory
-from ..result import save
+from ..result import finish, output_dir
 from .energy import binary_appearance_energy, match_counts
 from .levels import GridLevel, level_exemplars, level_shapes
 from .loop import Clock, LevelLoop
@@ -290,7 +289,7 @@ def run(
     from tqdm.auto import tqdm
 
     settings = _default_settings(problem) if settings is None else settings
-    out = _output_dir(out)
+    out = output_dir(out)
     identity = {
         "problem": {"type": type(problem).__name__, **problem.to_dict()},
         "settings": {k: v for k, v in settings.to_dict().items() if k not in _OUTPUT_ONLY},
@@ -322,10 +321,7 @@ def run(
         fe_solves=sum(lv.domain.solves + lv.copt.solves for lv in state.levels),
     )  # fmt: skip
     result = _result(state, measured, timings, ckpt.resumed_from)
-    if out is None:
-        return result
-    files = save(result, out)
-    return dataclasses.replace(result, path=out, files=files)
+    return finish(result, out)
 
 
 def _result(state: _Run, m: dict, timings: dict, resumed_from):
@@ -356,13 +352,3 @@ def _result(state: _Run, m: dict, timings: dict, resumed_from):
         passive_solid=grid(fine.domain.passive_solid), passive_void=grid(fine.domain.passive_void),
         anchors=grid(fine.anchors()), iterations_per_level=list(state.its), **common,
     )  # fmt: skip
-
-
-def _output_dir(out) -> Path | None:
-    if out is None:
-        return None
-    out = Path(out)
-    if out.exists() and not out.is_dir():
-        raise TorchFEMError(f"output path {str(out)!r} exists and is not a directory")
-    out.mkdir(parents=True, exist_ok=True)
-    return out

@@ -14,13 +14,12 @@ import torch
 from tqdm.auto import tqdm
 
 from torchfem.devices import resolve_device
-from torchfem.errors import TorchFEMError
 from torchfem.optim import GCMMA, MMA, OC
 
 from ..checkpoint import Checkpoints
 from ..domain import DesignDomain
 from ..resources import check_memory
-from ..result import Result, save, write_atomic
+from ..result import Result, finish, output_dir, write_atomic
 from .model import ComplianceModel
 from .problem import Problem, Settings
 
@@ -234,7 +233,7 @@ def run(
     5
     """
     settings = Settings() if settings is None else settings
-    out = _output_dir(out)
+    out = output_dir(out)
     identity = {k: v for k, v in problem.to_dict().items() if k != "max_iter"}
     ckpt = Checkpoints(out, every=settings.checkpoint_every, resume=resume, identity=identity)
     device = resolve_device(device)
@@ -280,10 +279,7 @@ def run(
     per_iteration = float(np.mean(iter_times)) if iter_times else None
     timings = {"total_s": ckpt.elapsed, "per_iteration_s": per_iteration}
     result = _result(model, x, settings, history, it, converged, timings, ckpt.resumed_from)
-    if out is None:
-        return result
-    files = save(result, out)
-    return dataclasses.replace(result, path=out, files=files)
+    return finish(result, out)
 
 
 def _check_memory(problem: Problem, settings: Settings, device) -> None:
@@ -329,16 +325,6 @@ def _result(model, x, settings, history, it, converged, timings, resumed_from):
         n_design_variables=model.n_vars,
         resumed_from=resumed_from,
     )
-
-
-def _output_dir(out) -> Path | None:
-    if out is None:
-        return None
-    out = Path(out)
-    if out.exists() and not out.is_dir():
-        raise TorchFEMError(f"output path {str(out)!r} exists and is not a directory")
-    out.mkdir(parents=True, exist_ok=True)
-    return out
 
 
 def _png(fig) -> bytes:

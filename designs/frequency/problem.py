@@ -18,7 +18,15 @@ from pydantic import Field
 
 from torchfem.errors import TorchFEMError
 
-from ..config import Config, NonNegativeInt, PoissonRatio, PositiveFloat, PositiveInt, load_toml
+from ..config import (
+    Config,
+    NonNegativeInt,
+    PoissonRatio,
+    PositiveFloat,
+    PositiveInt,
+    load_toml,
+    resolve_file,
+)
 
 #: Aluminium: E = 69 GPa, ν = 0.33, ρ = 2700 kg/m³ (the plates' default).
 ALUMINIUM = {"E": 69e9, "nu": 0.33, "density": 2700.0}
@@ -154,11 +162,7 @@ class Problem(Config):
     def from_toml(cls, path) -> Problem:
         """Read a problem from a TOML file whose keys are the fields; an outline file named by
         ``shape`` is found relative to the TOML file."""
-        path = Path(path)
-        data = load_toml(path)
-        shape = data.get("shape")
-        if isinstance(shape, str) and shape not in SHAPES and not Path(shape).is_absolute():
-            data["shape"] = str((path.parent / shape).resolve())
+        data = resolve_file(load_toml(path), "shape", path, keep=SHAPES)
         return cls.from_dict(data, source=str(path))
 
 

@@ -3,19 +3,16 @@ optimizer, checkpointed at its outer iterations."""
 
 from __future__ import annotations
 
-import dataclasses
-import sys
-
 import numpy as np
 import torch
-from tqdm.auto import tqdm
 
 from torchfem.devices import resolve_device
 from torchfem.errors import TorchFEMError
 from torchfem.optim.subspace import PropertyMinimizer
 
 from ..checkpoint import Checkpoints
-from ..result import output_dir, save
+from ..property_loop import restore, run_minimizer
+from ..result import finish, output_dir
 from .model import build_model
 from .problem import Problem, Settings
 from .properties import FrequencyProperties, check_pairs_locked, frequency_properties
@@ -73,34 +70,11 @@ def run(
     if problem.is_bell:
         check_pairs_locked(model, problem, props.extra_modes)
     opt = _minimizer(problem, settings, props)
-    if saved is not None:
-        model.shift = saved["shift"]
-        opt.load_state_dict(saved["optimizer"])
-
-    def snapshot():
-        return {"optimizer": opt.state_dict(), "shift": model.shift.clone()}
-
-    bar = tqdm(initial=opt.iteration, disable=not settings.progress, file=sys.stderr,
-               desc=problem.shape, unit="it", leave=False)  # fmt: skip
-    try:
-        with ckpt.guard():
-            while not opt.finished:
-                opt.step()
-                st = opt.state
-                bar.update(1)
-                bar.set_postfix(f=f"{st.f:.3g}", refresh=False)
-                if callback is not None:
-                    info = {"objective": st.f, "properties": st.phi.tolist(),
-                            "evaluations": opt.ev.n_full + opt.ev.n_sub}  # fmt: skip
-                    callback(opt.iteration, st.x, info)
-                ckpt.step(opt.iteration, snapshot, last=opt.finished)
-    finally:
-        bar.close()
+    restore(saved, opt, model)
+    run_minimizer(opt, model, ckpt, progress=settings.progress, label=problem.shape,
+                  callback=callback)  # fmt: skip
     result = _result(problem, settings, props, opt, ckpt)
-    if out is None:
-        return result
-    files = save(result, out)
-    return dataclasses.replace(result, path=out, files=files)
+    return finish(result, out)
 
 
 def _minimizer(problem: Problem, settings: Settings, props: FrequencyProperties):

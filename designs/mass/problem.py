@@ -37,6 +37,7 @@ from ..config import (
     PositiveFloat,
     PositiveInt,
     load_toml,
+    resolve_file,
 )
 
 OBJECTIVES = ("stand", "float", "spin")
@@ -118,11 +119,7 @@ class Problem(Config):
     def from_toml(cls, path) -> Problem:
         """Read a problem from a TOML file whose keys are the fields; a surface file named by
         ``shape`` is found relative to the TOML file."""
-        path = Path(path)
-        data = load_toml(path)
-        shape = data.get("shape")
-        if isinstance(shape, str) and shape not in SHAPE_NAMES and not Path(shape).is_absolute():
-            data["shape"] = str((path.parent / shape).resolve())
+        data = resolve_file(load_toml(path), "shape", path, keep=SHAPE_NAMES)
         return cls.from_dict(data, source=str(path))
 
     def surface(self):

@@ -3,18 +3,15 @@ projection optimizer (BFGS), checkpointed at its outer iterations."""
 
 from __future__ import annotations
 
-import dataclasses
-import sys
-
 import torch
-from tqdm.auto import tqdm
 
 from torchfem.devices import resolve_device
 from torchfem.errors import TorchFEMError
 from torchfem.optim.subspace import PropertyMinimizer
 
 from ..checkpoint import Checkpoints
-from ..result import output_dir, save
+from ..property_loop import restore, run_minimizer
+from ..result import finish, output_dir
 from .problem import Problem, Settings
 from .properties import MassProperties
 from .result import MassResult
@@ -74,10 +71,9 @@ def run(
         subspace=settings.subspace, tau=settings.tau, tol=settings.tol, gtol=settings.gtol,
         max_evals=settings.max_evals, max_outer=settings.max_outer, recentre=shell.recentre,
     )  # fmt: skip
-    if saved is not None:
-        shell.shift = saved["shift"]
-        opt.load_state_dict(saved["optimizer"])
-    _loop(opt, shell, settings, ckpt, callback, problem.objective)
+    restore(saved, opt, shell)
+    run_minimizer(opt, shell, ckpt, progress=settings.progress, label=problem.objective,
+                  callback=callback)  # fmt: skip
     sub = opt.result()
     mp = shell.mass_properties(sub.x.detach())
     result = MassResult(
@@ -87,31 +83,4 @@ def run(
         volume=float(mp["volume"]), support=props.polygon, optimizer=sub,
         iterations=opt.iteration, time_s=ckpt.elapsed, resumed_from=ckpt.resumed_from,
     )  # fmt: skip
-    if out is None:
-        return result
-    files = save(result, out)
-    return dataclasses.replace(result, path=out, files=files)
-
-
-def _loop(opt, shell, settings, ckpt, callback, label) -> None:
-    """The outer iterations, each followed by the callback and a checkpoint when due."""
-
-    def snapshot():
-        return {"optimizer": opt.state_dict(), "shift": shell.shift.clone()}
-
-    bar = tqdm(initial=opt.iteration, disable=not settings.progress, file=sys.stderr,
-               desc=label, unit="it", leave=False)  # fmt: skip
-    try:
-        with ckpt.guard():
-            while not opt.finished:
-                opt.step()
-                st = opt.state
-                bar.update(1)
-                bar.set_postfix(f=f"{st.f:.4g}", refresh=False)
-                if callback is not None:
-                    info = {"objective": st.f, "properties": st.phi.tolist(),
-                            "evaluations": opt.ev.n_full + opt.ev.n_sub}  # fmt: skip
-                    callback(opt.iteration, st.x, info)
-                ckpt.step(opt.iteration, snapshot, last=opt.finished)
-    finally:
-        bar.close()
+    return finish(result, out)

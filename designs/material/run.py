@@ -13,7 +13,7 @@ from tqdm.auto import tqdm
 from torchfem.errors import TorchFEMError
 
 from ..checkpoint import Checkpoints
-from ..result import output_dir, save
+from ..result import finish, output_dir
 from .adjacency import face_adjacency
 from .admm import Admm, Difference, refit_regions, run_l2
 from .fidelity import Fidelity
@@ -93,10 +93,7 @@ def run(
     result = dataclasses.replace(
         result, time_s=ckpt.elapsed, resumed_from=ckpt.resumed_from, **loop.counters()
     )
-    if out is None:
-        return result
-    files = save(result, out)
-    return dataclasses.replace(result, path=out, files=files)
+    return finish(result, out)
 
 
 def _progress(problem, settings, start: int, callback):

@@ -1,0 +1,44 @@
+"""The outer loop of the shape methods (frequency, mass): a
+:class:`torchfem.optim.subspace.PropertyMinimizer` stepped to its end with a progress bar, a
+callback and checkpoints.
+
+The model's re-centring shift (the soft clamp's origin, moved at every subspace restart) is part
+of the state: a checkpoint holds it beside the optimizer's state, so a resumed run continues
+from exactly the same parameterization.
+"""
+
+from __future__ import annotations
+
+import sys
+
+from tqdm.auto import tqdm
+
+
+def restore(saved: dict | None, opt, model) -> None:
+    """Put a checkpoint's optimizer state and the model's shift back (nothing without one)."""
+    if saved is not None:
+        model.shift = saved["shift"]
+        opt.load_state_dict(saved["optimizer"])
+
+
+def run_minimizer(opt, model, ckpt, *, progress: bool, label: str, callback=None) -> None:
+    """Step ``opt`` until it finishes: after each outer iteration the bar moves, ``callback
+    (iteration, x, info)`` runs (``info``: ``objective``, ``properties``, ``evaluations``) and
+    ``ckpt`` saves when due (and on SIGINT/SIGTERM)."""
+
+    def snapshot():
+        return {"optimizer": opt.state_dict(), "shift": model.shift.clone()}
+
+    bar = tqdm(initial=opt.iteration, disable=not progress, file=sys.stderr, desc=label,
+               unit="it", leave=False)  # fmt: skip
+    with ckpt.guard(), bar:  # the bar is cleared however the loop ends
+        while not opt.finished:
+            opt.step()
+            state = opt.state
+            bar.update(1)
+            bar.set_postfix(f=f"{state.f:.4g}", refresh=False)
+            if callback is not None:
+                info = {"objective": state.f, "properties": state.phi.tolist(),
+                        "evaluations": opt.ev.n_full + opt.ev.n_sub}  # fmt: skip
+                callback(opt.iteration, state.x, info)
+            ckpt.step(opt.iteration, snapshot, last=opt.finished)

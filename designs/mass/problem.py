@@ -1,20 +1,8 @@
 """What a mass-property design is (:class:`Problem`) and how it runs (:class:`Settings`)
 (Musialski et al. 2016, §6.2; Bächer et al. 2014, Spin-It, for spinning).
 
-Objectives, each a function of a few properties φ of the hollow solid so the subspace projection
-optimizer applies (properties in model units, scaled by the shape's size ``s``):
-
-* ``stand`` (eq. 12): φ = (c_x, c_y, c_z) relative to the centre of the support polygon (the
-  convex hull of the contact points, the vertices within ``contact_tol`` of the lowest height);
-  f = ω₁ (c_x² + c_y²)/s² + ω₂ c_z/s — the centre of mass over the support, as low as possible.
-* ``float`` (eq. 13): neutral buoyancy of the whole outer volume with the centre of mass c below
-  the centre of buoyancy c_b: φ = ((ρV − ρ_f V_out)/(ρ_f V_out), c − c_b);
-  f = ω₁ φ₀² + ω₂ ((c_x − c_b,x)² + (c_y − c_b,y)²)/s² + ω₃ max(0, c_z + t − c_b,z)²/s² with
-  the safety margin t (2 mm).
-* ``spin`` (Spin-It, for a top on its lowest point): centre of mass on the vertical axis
-  through the contact point, z a principal axis with the largest moment:
-  φ = (c_x, c_y, I_xz/I₀, I_yz/I₀, I_xx/I_zz, I_yy/I_zz);
-  f = ω₁ (c_x² + c_y²)/s² + ω₂ (I_xz² + I_yz²)/I₀² + ω₃ ((I_xx/I_zz)² + (I_yy/I_zz)²).
+The objectives ``stand``, ``float`` and ``spin`` and the properties φ each depends on are
+written out in :mod:`designs.mass.properties`, which computes them.
 """
 
 from __future__ import annotations

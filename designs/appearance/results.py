@@ -38,8 +38,49 @@ def _cut_files(density, anchors, names, settings) -> dict:
     return {name: write for name in names}
 
 
-@dataclass(frozen=True)
-class AppearanceResult:
+@dataclass(frozen=True, kw_only=True)
+class _Scores:
+    """The fields and scalars both forms report (see :class:`AppearanceResult`)."""
+
+    problem: object
+    settings: object
+    density: np.ndarray
+    density_c_opt: np.ndarray
+    compliance: float
+    c_opt: float
+    c_max: float
+    appearance_energy: float
+    appearance_energy_c_opt: float
+    volume_fraction: float
+    c_opt_per_level: list
+    c_opt_iterations: list
+    history: dict = field(default_factory=dict)
+    timings: dict = field(default_factory=dict)
+    resumed_from: int | None = None
+    path: Path | None = None
+    files: dict = field(default_factory=dict)
+
+    @property
+    def compliance_ratio(self) -> float:
+        """C / C_opt at the finest level."""
+        return self.compliance / self.c_opt
+
+    def _scores(self, iterations) -> dict:
+        return {
+            "compliance": self.compliance,
+            "c_opt": self.c_opt,
+            "c_max": self.c_max,
+            "compliance_ratio": self.compliance_ratio,
+            "alpha": self.settings.alpha,
+            "appearance_energy": self.appearance_energy,
+            "appearance_energy_c_opt": self.appearance_energy_c_opt,
+            "volume_fraction": self.volume_fraction,
+            "iterations": iterations,
+        }
+
+
+@dataclass(frozen=True, kw_only=True)
+class AppearanceResult(_Scores):
     """What :func:`~designs.appearance.run` returns for a 2D problem. Fields are NumPy
     arrays; densities are (nx, ny), indexed ``[ix, iy]``.
 
@@ -65,47 +106,17 @@ class AppearanceResult:
     path, files : the result directory and the files written there, when ``out`` was given.
     """
 
-    problem: object
-    settings: object
-    density: np.ndarray
-    density_c_opt: np.ndarray
     exemplar: np.ndarray
     matches: np.ndarray
     passive_solid: np.ndarray
     passive_void: np.ndarray
     anchors: np.ndarray
-    compliance: float
-    c_opt: float
-    c_max: float
-    appearance_energy: float
-    appearance_energy_c_opt: float
-    volume_fraction: float
     iterations_per_level: list
-    c_opt_per_level: list
-    c_opt_iterations: list
-    history: dict = field(default_factory=dict)
-    timings: dict = field(default_factory=dict)
-    resumed_from: int | None = None
-    path: Path | None = None
-    files: dict = field(default_factory=dict)
-
-    @property
-    def compliance_ratio(self) -> float:
-        """C / C_opt at the finest level."""
-        return self.compliance / self.c_opt
 
     def summary(self) -> dict:
         """The final scalars (the CLI's ``--json`` keys)."""
         return {
-            "compliance": self.compliance,
-            "c_opt": self.c_opt,
-            "c_max": self.c_max,
-            "compliance_ratio": self.compliance_ratio,
-            "alpha": self.settings.alpha,
-            "appearance_energy": self.appearance_energy,
-            "appearance_energy_c_opt": self.appearance_energy_c_opt,
-            "volume_fraction": self.volume_fraction,
-            "iterations": int(sum(self.iterations_per_level)),
+            **self._scores(int(sum(self.iterations_per_level))),
             "iterations_per_level": list(self.iterations_per_level),
             "c_opt_per_level": list(self.c_opt_per_level),
             "time_s": self.timings.get("total_s"),
@@ -154,8 +165,8 @@ class AppearanceResult:
         return files
 
 
-@dataclass(frozen=True)
-class PlanesResult:
+@dataclass(frozen=True, kw_only=True)
+class PlanesResult(_Scores):
     """What :func:`~designs.appearance.run` returns for interleaved planes (NumPy arrays).
 
     Attributes
@@ -175,48 +186,16 @@ class PlanesResult:
     history, timings, resumed_from, path, files : as :class:`AppearanceResult`.
     """
 
-    problem: object
-    settings: object
-    density: np.ndarray
-    density_c_opt: np.ndarray
     images: list
     images_c_opt: list
     anchors: list
     field3d: np.ndarray
     anchors3d: np.ndarray
-    compliance: float
-    c_opt: float
-    c_max: float
-    appearance_energy: float
-    appearance_energy_c_opt: float
-    volume_fraction: float
     iterations: int
-    c_opt_per_level: list
-    c_opt_iterations: list
-    history: dict = field(default_factory=dict)
-    timings: dict = field(default_factory=dict)
-    resumed_from: int | None = None
-    path: Path | None = None
-    files: dict = field(default_factory=dict)
-
-    @property
-    def compliance_ratio(self) -> float:
-        return self.compliance / self.c_opt
 
     def summary(self) -> dict:
         """The final scalars."""
-        return {
-            "compliance": self.compliance,
-            "c_opt": self.c_opt,
-            "c_max": self.c_max,
-            "compliance_ratio": self.compliance_ratio,
-            "alpha": self.settings.alpha,
-            "appearance_energy": self.appearance_energy,
-            "appearance_energy_c_opt": self.appearance_energy_c_opt,
-            "volume_fraction": self.volume_fraction,
-            "iterations": self.iterations,
-            "time_s": self.timings.get("total_s"),
-        }
+        return {**self._scores(self.iterations), "time_s": self.timings.get("total_s")}
 
     def to_result(self) -> Result:
         """The result directory's record (design ``"appearance_planes"``): the density on the

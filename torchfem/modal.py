@@ -240,22 +240,31 @@ class Modal:
         check_cut_policy(cut_cluster)
         asm, n_rigid = self._constraints()
         skip = n_rigid if skip_rigid else 0
-        total = int(k) + skip
-        if total >= asm.n_free:
-            raise TorchFEMError(
-                f"asked for {k} modes (+{skip} rigid) but the model has only {asm.n_free} free "
-                f"dofs; k must be below {asm.n_free - skip}"
-            )
+        total = _mode_total(k, skip, asm.n_free)
         Kv = asm.values(self.model.element_stiffness(scale, C=C, nodes=nodes))
         Me = self.element_mass(mass_scale, nodes=nodes, density=density)
         Mv = asm.values(Me)
+        backend = backend or self.model.backend
+        pairs = self._eigenpairs(asm, Kv, Mv, total, sigma, backend, tol, maxiter, cluster_rtol)
+        what = f"mode {k - 1} belongs to a repeated cluster that continues beyond the {k}"
+        pairs = apply_cut_policy(pairs, cut_cluster, what, "ask for more modes")
+        modes = self._modes(pairs, asm, skip, n_rigid)
+        if scale is not None or mass_scale is not None:
+            self._warn_local_modes(modes, Me, scale, mass_scale)
+        return modes
+
+    def _eigenpairs(
+        self, asm: Assembler, Kv, Mv, total: int, sigma, backend, tol, maxiter, cluster_rtol
+    ) -> Eigenpairs:
+        """The ``total`` lowest eigenpairs of the reduced K, M values, with the rigid-body modes
+        as the near-nullspace for AMG and the node-block mass when the free dofs allow it."""
         opts = _options(
             asm.pattern,
             Kv,
             Mv,
             total,
             sigma,
-            backend or self.model.backend,
+            backend,
             tol,
             maxiter,
             cluster_rtol,
@@ -265,13 +274,7 @@ class Modal:
             "dim": self.dim,
             "near_nullspace": asm.reduce(quantities.rigid_body_modes(self.mesh.nodes).T).T,
         }
-        pairs = _eigsh(asm.pattern, Kv, Mv, total, opts, context)
-        what = f"mode {k - 1} belongs to a repeated cluster that continues beyond the {k}"
-        pairs = apply_cut_policy(pairs, cut_cluster, what, "ask for more modes")
-        modes = self._modes(pairs, asm, skip, n_rigid)
-        if scale is not None or mass_scale is not None:
-            self._warn_local_modes(modes, Me, scale, mass_scale)
-        return modes
+        return _eigsh(asm.pattern, Kv, Mv, total, opts, context)
 
     def _warn_local_modes(self, modes: Modes, Me, scale, mass_scale) -> None:
         """:class:`LocalModeWarning` for modes whose kinetic energy sits mostly in soft cells
@@ -322,6 +325,18 @@ class Modal:
         frequencies = torch.sqrt(eigenvalues.clamp_min(0)) / (2 * math.pi)
         cut = tuple(i - skip for i in pairs.cut if i >= skip)
         return Modes(eigenvalues, frequencies, shapes, clusters, n_rigid, lam[:skip], cut, pairs)
+
+
+def _mode_total(k: int, skip: int, n_free: int) -> int:
+    """The number of eigenpairs to compute, ``k`` plus the ``skip`` rigid-body modes; raises
+    TorchFEMError unless it is below ``n_free`` (the eigen-solvers need fewer than n)."""
+    total = int(k) + skip
+    if total >= n_free:
+        raise TorchFEMError(
+            f"asked for {k} modes (+{skip} rigid) but the model has only {n_free} free "
+            f"dofs; k must be below {n_free - skip}"
+        )
+    return total
 
 
 def free_rigid_modes(model: Elasticity) -> int:

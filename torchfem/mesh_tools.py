@@ -83,6 +83,18 @@ def _check_conforming(hexes: Mesh, split: Mesh) -> None:
         )
 
 
+def _split(mesh: Mesh, pattern: np.ndarray, cell_type: str, conforming: bool) -> Mesh:
+    """Every cell of ``mesh`` replaced by the cells ``pattern`` (n_sub, nodes) of its local
+    node ids, cell ``n_sub * c + k`` the k-th of cell c, on the same nodes. Unless the split is
+    ``conforming`` by construction, checks that it matches between neighbours."""
+    local = torch.as_tensor(pattern, device=mesh.device)
+    cells = mesh.cells[:, local].reshape(-1, pattern.shape[1])
+    split = Mesh(mesh.nodes, cells, cell_type, validate=False)
+    if not conforming:
+        _check_conforming(mesh, split)
+    return split
+
+
 def hex_to_tetra(mesh: Mesh, order: int = 1) -> Mesh:
     """Split every hexahedron into six tetrahedra (Kuhn's split along its 0–6 diagonal).
 
@@ -97,10 +109,7 @@ def hex_to_tetra(mesh: Mesh, order: int = 1) -> Mesh:
     Mesh with ``6 * n_cells`` cells; cell ``6 * c + k`` is the k-th tetrahedron of hexahedron c.
     """
     _require(mesh, ("hexahedron",), "hex_to_tetra")
-    cells = mesh.cells[:, torch.as_tensor(_KUHN, device=mesh.device)].reshape(-1, 4)
-    tets = Mesh(mesh.nodes, cells, "tetra", validate=False)
-    _check_conforming(mesh, tets)
-    return _finish(tets, order)
+    return _finish(_split(mesh, _KUHN, "tetra", conforming=False), order)
 
 
 def hex_to_wedge(mesh: Mesh, order: int = 1) -> Mesh:
@@ -117,10 +126,7 @@ def hex_to_wedge(mesh: Mesh, order: int = 1) -> Mesh:
     Mesh with ``2 * n_cells`` cells; cell ``2 * c + k`` is the k-th wedge of hexahedron c.
     """
     _require(mesh, ("hexahedron",), "hex_to_wedge")
-    cells = mesh.cells[:, torch.as_tensor(_HEX_WEDGES, device=mesh.device)].reshape(-1, 6)
-    wedges = Mesh(mesh.nodes, cells, "wedge", validate=False)
-    _check_conforming(mesh, wedges)
-    return _finish(wedges, order)
+    return _finish(_split(mesh, _HEX_WEDGES, "wedge", conforming=False), order)
 
 
 def quad_to_triangle(mesh: Mesh, order: int = 1) -> Mesh:
@@ -136,8 +142,7 @@ def quad_to_triangle(mesh: Mesh, order: int = 1) -> Mesh:
     Mesh with ``2 * n_cells`` cells; cell ``2 * c + k`` is the k-th triangle of quad c.
     """
     _require(mesh, ("quad",), "quad_to_triangle")
-    cells = mesh.cells[:, torch.as_tensor(_QUAD_TRIANGLES, device=mesh.device)].reshape(-1, 3)
-    return _finish(Mesh(mesh.nodes, cells, "triangle", validate=False), order)
+    return _finish(_split(mesh, _QUAD_TRIANGLES, "triangle", conforming=True), order)
 
 
 def layered_wedges(lower, upper, triangles, layers: int = 1, order: int = 1) -> Mesh:

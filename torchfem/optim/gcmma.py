@@ -9,7 +9,7 @@ from __future__ import annotations
 import torch
 
 from ..errors import TorchFEMError
-from .mma import _approximation, _asymptotes, _MMABase
+from .mma import _approximation, _MMABase, _Start
 from .subproblem import subsolv
 
 __all__ = ["GCMMA"]
@@ -38,6 +38,7 @@ class GCMMA(_MMABase):
     ----------
     params : as :class:`MMA`; ``move`` (default 1.0, no limit beyond the asymptotes) is an extra
         move limit as a fraction of ``upper − lower``.
+    asyinit, asyincr, asydecr, albefa, a0, a, c, d, epsimin : as :class:`MMA`.
     raa0eps, raaeps : lower bounds on the curvature parameters (1e-6).
     max_inner : inner iterations per step (15).
     raa_memory : each step starts its curvatures at ``max(formula, raa_memory · final value of
@@ -58,23 +59,13 @@ class GCMMA(_MMABase):
         upper=1.0,
         move=1.0,
         *,
-        asyinit=0.5,
-        asyincr=1.2,
-        asydecr=0.7,
-        albefa=0.1,
         raa0eps=1e-6,
         raaeps=1e-6,
         max_inner=15,
         raa_memory=0.0,
-        a0=1.0,
-        a=0.0,
-        c=1000.0,
-        d=1.0,
-        epsimin=1e-7,
+        **options,
     ):
-        super().__init__(
-            params, lower, upper, move, asyinit, asyincr, asydecr, albefa, a0, a, c, d, epsimin
-        )
+        super().__init__(params, lower, upper, move, **options)
         if not 0 <= raa_memory <= 1:
             raise TorchFEMError(f"raa_memory must be in [0, 1], got {raa_memory}")
         self.raa0eps, self.raaeps, self.max_inner = raa0eps, raaeps, max_inner
@@ -84,34 +75,20 @@ class GCMMA(_MMABase):
     def step(self, closure, objective=None):
         if closure is None:
             raise TorchFEMError("GCMMA.step needs a closure returning (objective, constraints)")
-        f0, g, df0, dg = self._evaluate(closure)
-        x = self._flat()
-        xmin, xmax = self._bounds()
-        h = self._hyper()
-        n, m = len(x), len(g)
-        k, xold1, xold2, low, upp = self._history(x)
-        low, upp = _asymptotes(
-            k, x, xold1, xold2, low, upp, xmin, xmax, h["asyinit"], h["asyincr"], h["asydecr"]
-        )
-        span = torch.clamp(xmax - xmin, min=1e-5)
-        raa0 = max(self.raa0eps, 0.1 / n * float(df0.abs() @ span))
-        raa = torch.clamp(0.1 / n * (dg.abs() @ span), min=self.raaeps)
-        # the last step's curvatures live in the optimizer state, so state_dict() resumes them
-        first = self.state[self._params()[0]]
-        prev = first.get("raa")
-        if self.raa_memory > 0 and prev is not None and len(prev) == m + 1:
-            raa0 = max(raa0, self.raa_memory * float(prev[0]))
-            raa = torch.maximum(raa, self.raa_memory * prev[1:].to(raa))
-        alfa, beta = self._move_limits(x, low, upp, xmin, xmax, h["move"])
+        s = self._start(closure)
+        x, low, upp, f0, g = s.x, s.low, s.upp, s.f0, s.g
+        m = len(g)
+        span = torch.clamp(s.xmax - s.xmin, min=1e-5)
+        raa0, raa = self._initial_curvatures(s, span)
         a0, a, c, d = self._constants(m, x)
 
         def solve_sub(raa0, raa, lam0):
-            p0, q0, P, Q = _approximation(x, low, upp, xmin, xmax, df0, dg, raa0, raa)
+            p0, q0, P, Q = _approximation(x, low, upp, s.xmin, s.xmax, s.df0, s.dg, raa0, raa)
             uxinv, xlinv = 1 / (upp - x), 1 / (x - low)
             r0 = f0 - p0 @ uxinv - q0 @ xlinv
             r = g - P @ uxinv - Q @ xlinv
             xn, y, z, lam = subsolv(
-                low, upp, alfa, beta, p0, q0, P, Q, a0, a, -r, c, d, self.epsimin, lam0
+                low, upp, s.alfa, s.beta, p0, q0, P, Q, a0, a, -r, c, d, self.epsimin, lam0
             )
             uxinv, xlinv = 1 / (upp - xn), 1 / (xn - low)
             return xn, lam, r0 + p0 @ uxinv + q0 @ xlinv, r + P @ uxinv + Q @ xlinv
@@ -148,10 +125,22 @@ class GCMMA(_MMABase):
             zzz = torch.minimum(1.1 * (raa + (gnew - gapp) / cof), 10 * raa)
             raa = torch.where(gnew - (gapp + 0.5 * self.epsimin) > 0, zzz, raa)
             xnew, lam, f0app, gapp = solve_sub(raa0, raa, lam)
-        first["raa"] = torch.cat([raa.new_tensor([raa0]), raa])
+        # the last step's curvatures live in the optimizer state, so state_dict() resumes them
+        self.state[self._params()[0]]["raa"] = torch.cat([raa.new_tensor([raa0]), raa])
         self._set(x)
         self._record(
-            x, xnew, f0, g, df0, dg, lam, k, xold1, low, upp,
-            inner=cheap + full, conservative=conservative, evaluations=evaluations,
-        )  # fmt: skip
+            s, xnew, lam, inner=cheap + full, conservative=conservative, evaluations=evaluations
+        )
         return f0
+
+    def _initial_curvatures(self, s: _Start, span) -> tuple[float, torch.Tensor]:
+        """``raa0`` and ``raa`` (m,) of a step's first inner iteration: from the gradients at
+        ``s`` (``gcmmasub``), raised to ``raa_memory`` times the previous step's final values."""
+        n = len(s.x)
+        raa0 = max(self.raa0eps, 0.1 / n * float(s.df0.abs() @ span))
+        raa = torch.clamp(0.1 / n * (s.dg.abs() @ span), min=self.raaeps)
+        prev = self.state[self._params()[0]].get("raa")
+        if self.raa_memory > 0 and prev is not None and len(prev) == len(s.g) + 1:
+            raa0 = max(raa0, self.raa_memory * float(prev[0]))
+            raa = torch.maximum(raa, self.raa_memory * prev[1:].to(raa))
+        return raa0, raa

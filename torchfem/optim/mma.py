@@ -12,6 +12,8 @@ step builds the approximation around ``x`` and solves it with
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import torch
 
 from ..errors import TorchFEMError
@@ -61,9 +63,47 @@ def kkt_residual(x, lower, upper, df0, g, dg, lam):
     return float(torch.linalg.vector_norm(torch.cat(parts)))
 
 
+@dataclass
+class _Start:
+    """Where an outer step starts: the point ``x`` (n,) and its bounds, the objective ``f0``,
+    constraints ``g`` (m,) and their gradients there, the step count ``k`` (from 1), the
+    previous point ``xold1``, this step's asymptotes and the subproblem's bounds [alfa, beta]."""
+
+    x: torch.Tensor
+    xmin: torch.Tensor
+    xmax: torch.Tensor
+    f0: torch.Tensor
+    g: torch.Tensor
+    df0: torch.Tensor
+    dg: torch.Tensor
+    k: int
+    xold1: torch.Tensor
+    low: torch.Tensor
+    upp: torch.Tensor
+    alfa: torch.Tensor
+    beta: torch.Tensor
+
+
 class _MMABase(ConstrainedOptimizer):
+    """What MMA and GCMMA share: the hyperparameters of the asymptotes and of Svanberg's
+    standard form, the optimizer state, and the start and end of an outer step."""
+
     def __init__(
-        self, params, lower, upper, move, asyinit, asyincr, asydecr, albefa, a0, a, c, d, epsimin
+        self,
+        params,
+        lower,
+        upper,
+        move,
+        *,
+        asyinit=0.5,
+        asyincr=1.2,
+        asydecr=0.7,
+        albefa=0.1,
+        a0=1.0,
+        a=0.0,
+        c=1000.0,
+        d=1.0,
+        epsimin=1e-7,
     ):
         if not 0 < move:
             raise TorchFEMError(f"move must be positive, got {move}")
@@ -107,15 +147,32 @@ class _MMABase(ConstrainedOptimizer):
     def _hyper(self):
         return {k: self._group_vector(k) for k in ("move", "asyinit", "asyincr", "asydecr")}
 
-    def _record(self, x, xnew, f0, g, df0, dg, lam, k, xold1, low, upp, **extra):
+    def _start(self, closure) -> _Start:
+        """Evaluate ``closure`` with gradients at the current point and place this step's
+        asymptotes and move limits."""
+        f0, g, df0, dg = self._evaluate(closure)
+        x = self._flat()
+        xmin, xmax = self._bounds()
+        h = self._hyper()
+        k, xold1, xold2, low, upp = self._history(x)
+        low, upp = _asymptotes(
+            k, x, xold1, xold2, low, upp, xmin, xmax, h["asyinit"], h["asyincr"], h["asydecr"]
+        )
+        alfa, beta = self._move_limits(x, low, upp, xmin, xmax, h["move"])
+        return _Start(x, xmin, xmax, f0, g, df0, dg, k, xold1, low, upp, alfa, beta)
+
+    def _record(self, s: _Start, xnew, lam, **extra):
+        """Move to ``xnew``, store the state the next step needs and fill :attr:`last`."""
         self._set(xnew)
-        self._store(xold1=x, xold2=xold1, low=low, upp=upp, step=k, multipliers=lam.clone())
+        self._store(
+            xold1=s.x, xold2=s.xold1, low=s.low, upp=s.upp, step=s.k, multipliers=lam.clone()
+        )
         lo, hi = self._bounds()
         self.last = {
-            "change": float((xnew - x).abs().max()),
+            "change": float((xnew - s.x).abs().max()),
             "multipliers": lam,
-            "constraints": g,
-            "kkt": kkt_residual(x, lo, hi, df0, g, dg, lam),
+            "constraints": s.g,
+            "kkt": kkt_residual(s.x, lo, hi, s.df0, s.g, s.dg, lam),
             **extra,
         }
 
@@ -131,6 +188,8 @@ class MMA(_MMABase):
     a0, a, c, d : constants of Svanberg's standard form (defaults 1, 0, 1000, 1: the artificial
         ``y_i`` make an infeasible subproblem solvable at a high price).
     epsimin : final barrier parameter of the interior-point subproblem solver.
+    albefa : how far inside the asymptotes the subproblem's bounds stay (0.1: a tenth of the
+        distance from ``x``).
 
     Notes
     -----
@@ -159,42 +218,25 @@ class MMA(_MMABase):
         upper=1.0,
         move=0.5,
         *,
-        asyinit=0.5,
-        asyincr=1.2,
-        asydecr=0.7,
-        albefa=0.1,
         raa0=1e-5,
-        a0=1.0,
-        a=0.0,
-        c=1000.0,
-        d=1.0,
-        epsimin=1e-7,
+        **options,
     ):
-        super().__init__(
-            params, lower, upper, move, asyinit, asyincr, asydecr, albefa, a0, a, c, d, epsimin
-        )
+        super().__init__(params, lower, upper, move, **options)
         self.raa0 = raa0
 
     @torch.no_grad()
     def step(self, closure):
         if closure is None:
             raise TorchFEMError("MMA.step needs a closure returning (objective, constraints)")
-        f0, g, df0, dg = self._evaluate(closure)
-        x = self._flat()
-        xmin, xmax = self._bounds()
-        h = self._hyper()
-        k, xold1, xold2, low, upp = self._history(x)
-        low, upp = _asymptotes(
-            k, x, xold1, xold2, low, upp, xmin, xmax, h["asyinit"], h["asyincr"], h["asydecr"]
-        )
-        alfa, beta = self._move_limits(x, low, upp, xmin, xmax, h["move"])
-        m = len(g)
+        s = self._start(closure)
+        x, low, upp = s.x, s.low, s.upp
+        m = len(s.g)
         raa = torch.full((m,), self.raa0, dtype=x.dtype, device=x.device)
-        p0, q0, P, Q = _approximation(x, low, upp, xmin, xmax, df0, dg, self.raa0, raa)
-        b = P @ (1 / (upp - x)) + Q @ (1 / (x - low)) - g
+        p0, q0, P, Q = _approximation(x, low, upp, s.xmin, s.xmax, s.df0, s.dg, self.raa0, raa)
+        b = P @ (1 / (upp - x)) + Q @ (1 / (x - low)) - s.g
         a0, a, c, d = self._constants(m, x)
         xnew, y, z, lam = subsolv(
-            low, upp, alfa, beta, p0, q0, P, Q, a0, a, b, c, d, self.epsimin, self._lam0(m)
+            low, upp, s.alfa, s.beta, p0, q0, P, Q, a0, a, b, c, d, self.epsimin, self._lam0(m)
         )
-        self._record(x, xnew, f0, g, df0, dg, lam, k, xold1, low, upp)
-        return f0
+        self._record(s, xnew, lam)
+        return s.f0

@@ -10,14 +10,15 @@ import numpy as np
 
 from .base import Element
 from .quadrature import gauss_box, gauss_line, triangle
-
-_DL = np.array([[-1.0, -1.0], [1.0, 0.0], [0.0, 1.0]])  # ∂L_k/∂(ξ, η), (3, 2)
-_EDGES = ((0, 1), (1, 2), (2, 0))
-
-
-def _barycentric(xi: np.ndarray) -> np.ndarray:
-    xi = np.asarray(xi, dtype=float)
-    return np.stack([1 - xi[:, 0] - xi[:, 1], xi[:, 0], xi[:, 1]], axis=1)
+from .simplex import (
+    TRIANGLE_DL,
+    TRIANGLE_EDGES,
+    linear_grad,
+    quadratic_grad,
+    quadratic_shape,
+    triangle_barycentric,
+    with_midpoints,
+)
 
 
 class Line3(Element):
@@ -48,15 +49,15 @@ class Tri3(Element):
     cell_type = "triangle"
     dim = 2
     ref_nodes = np.array([[0.0, 0.0], [1.0, 0.0], [0.0, 1.0]])
-    faces = _EDGES
+    faces = TRIANGLE_EDGES
     stiffness_degree = 0
     mass_degree = 2
 
     def shape(self, xi):
-        return _barycentric(xi)
+        return triangle_barycentric(xi)
 
     def shape_grad(self, xi):
-        return np.broadcast_to(_DL, (len(xi), 3, 2)).copy()
+        return linear_grad(TRIANGLE_DL, len(xi))
 
     def rule(self, degree):
         return triangle(max(1, degree))
@@ -73,25 +74,16 @@ class Tri6(Element):
 
     cell_type = "triangle6"
     dim = 2
-    ref_nodes = np.concatenate(
-        [Tri3.ref_nodes, [(Tri3.ref_nodes[i] + Tri3.ref_nodes[j]) / 2 for i, j in _EDGES]]
-    )
+    ref_nodes = with_midpoints(Tri3.ref_nodes, TRIANGLE_EDGES)
     faces = ((0, 1, 3), (1, 2, 4), (2, 0, 5))
     stiffness_degree = 2
     mass_degree = 4
 
     def shape(self, xi):
-        L = _barycentric(xi)
-        edges = np.stack([4 * L[:, i] * L[:, j] for i, j in _EDGES], axis=1)
-        return np.concatenate([L * (2 * L - 1), edges], axis=1)
+        return quadratic_shape(triangle_barycentric(xi), TRIANGLE_EDGES)
 
     def shape_grad(self, xi):
-        L = _barycentric(xi)
-        corners = (4 * L - 1)[:, :, None] * _DL[None]
-        edges = np.stack(
-            [4 * (L[:, i, None] * _DL[j] + L[:, j, None] * _DL[i]) for i, j in _EDGES], axis=1
-        )
-        return np.concatenate([corners, edges], axis=1)
+        return quadratic_grad(triangle_barycentric(xi), TRIANGLE_DL, TRIANGLE_EDGES)
 
     def rule(self, degree):
         return triangle(max(1, degree))

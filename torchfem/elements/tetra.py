@@ -8,6 +8,7 @@ import numpy as np
 
 from .base import Element
 from .quadrature import tetrahedron
+from .simplex import linear_grad, quadratic_grad, quadratic_shape, with_midpoints
 
 # ∂L_k/∂ξ_d of the barycentric coordinates, (4, 3)
 _DL = np.array([[-1.0, -1.0, -1.0], [1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]])
@@ -35,7 +36,7 @@ class Tetra4(Element):
         return _barycentric(np.asarray(xi, dtype=float))
 
     def shape_grad(self, xi):
-        return np.broadcast_to(_DL, (len(xi), 4, 3)).copy()
+        return linear_grad(_DL, len(xi))
 
     def rule(self, degree):
         return tetrahedron(max(1, degree))
@@ -52,9 +53,7 @@ class Tetra10(Element):
 
     cell_type = "tetra10"
     dim = 3
-    ref_nodes = np.concatenate(
-        [Tetra4.ref_nodes, [(Tetra4.ref_nodes[i] + Tetra4.ref_nodes[j]) / 2 for i, j in _EDGES]]
-    )
+    ref_nodes = with_midpoints(Tetra4.ref_nodes, _EDGES)
     faces = (
         (0, 2, 1, 6, 5, 4),
         (0, 1, 3, 4, 8, 7),
@@ -65,18 +64,10 @@ class Tetra10(Element):
     mass_degree = 4
 
     def shape(self, xi):
-        L = _barycentric(np.asarray(xi, dtype=float))
-        corners = L * (2 * L - 1)
-        edges = np.stack([4 * L[:, i] * L[:, j] for i, j in _EDGES], axis=1)
-        return np.concatenate([corners, edges], axis=1)
+        return quadratic_shape(_barycentric(np.asarray(xi, dtype=float)), _EDGES)
 
     def shape_grad(self, xi):
-        L = _barycentric(np.asarray(xi, dtype=float))
-        corners = (4 * L - 1)[:, :, None] * _DL[None]
-        edges = np.stack(
-            [4 * (L[:, i, None] * _DL[j] + L[:, j, None] * _DL[i]) for i, j in _EDGES], axis=1
-        )
-        return np.concatenate([corners, edges], axis=1)
+        return quadratic_grad(_barycentric(np.asarray(xi, dtype=float)), _DL, _EDGES)
 
     def rule(self, degree):
         return tetrahedron(max(1, degree))

@@ -10,16 +10,13 @@ import numpy as np
 
 from .base import Element
 from .quadrature import wedge
-
-# ∂L_k/∂(ξ, η) of the triangle's barycentric coordinates, (3, 2)
-_DL = np.array([[-1.0, -1.0], [1.0, 0.0], [0.0, 1.0]])
-_TRI_EDGES = ((0, 1), (1, 2), (2, 0))
+from .simplex import TRIANGLE_DL, TRIANGLE_EDGES, triangle_barycentric
 
 
 def _split(xi: np.ndarray):
+    """The triangle's barycentric coordinates (q, 3) and ζ (q,) at points ``xi`` (q, 3)."""
     xi = np.asarray(xi, dtype=float)
-    L = np.stack([1 - xi[:, 0] - xi[:, 1], xi[:, 0], xi[:, 1]], axis=1)
-    return L, xi[:, 2]
+    return triangle_barycentric(xi), xi[:, 2]
 
 
 def _grad(d_xy: np.ndarray, d_z: np.ndarray) -> np.ndarray:
@@ -47,7 +44,7 @@ class Wedge6(Element):
     def shape_grad(self, xi):
         L, z = _split(xi)
         lo, hi = (1 - z)[:, None, None] / 2, (1 + z)[:, None, None] / 2
-        d_xy = np.concatenate([lo * _DL[None], hi * _DL[None]], axis=1)
+        d_xy = np.concatenate([lo * TRIANGLE_DL[None], hi * TRIANGLE_DL[None]], axis=1)
         d_z = np.concatenate([-L / 2, L / 2], axis=1)
         return _grad(d_xy, d_z)
 
@@ -71,8 +68,8 @@ class Wedge15(Element):
     ref_nodes = np.concatenate(
         [
             Wedge6.ref_nodes,
-            [(Wedge6.ref_nodes[i] + Wedge6.ref_nodes[j]) / 2 for i, j in _TRI_EDGES],
-            [(Wedge6.ref_nodes[i + 3] + Wedge6.ref_nodes[j + 3]) / 2 for i, j in _TRI_EDGES],
+            [(Wedge6.ref_nodes[i] + Wedge6.ref_nodes[j]) / 2 for i, j in TRIANGLE_EDGES],
+            [(Wedge6.ref_nodes[i + 3] + Wedge6.ref_nodes[j + 3]) / 2 for i, j in TRIANGLE_EDGES],
             [(Wedge6.ref_nodes[i] + Wedge6.ref_nodes[i + 3]) / 2 for i in range(3)],
         ]
     )
@@ -93,7 +90,7 @@ class Wedge15(Element):
         for s in (1 - z, 1 + z):  # bottom, then top corners
             out.append(0.5 * L * ((2 * L - 1) * s[:, None] - b[:, None]))
         for s in (1 - z, 1 + z):  # bottom, then top triangle edges
-            out.append(np.stack([2 * L[:, i] * L[:, j] * s for i, j in _TRI_EDGES], axis=1))
+            out.append(np.stack([2 * L[:, i] * L[:, j] * s for i, j in TRIANGLE_EDGES], axis=1))
         out.append(L * b[:, None])  # vertical edges
         return np.concatenate(out, axis=1)
 
@@ -104,21 +101,21 @@ class Wedge15(Element):
         for sign in (-1.0, 1.0):  # corners
             s = (1 + sign * z)[:, None]
             dNdL = 0.5 * ((4 * L - 1) * s - b)
-            d_xy.append(dNdL[:, :, None] * _DL[None])
+            d_xy.append(dNdL[:, :, None] * TRIANGLE_DL[None])
             d_z.append(0.5 * L * ((2 * L - 1) * sign + 2 * z[:, None]))
         for sign in (-1.0, 1.0):  # triangle edges
             s = (1 + sign * z)[:, None]
             d_xy.append(
                 np.stack(
                     [
-                        2 * s * (L[:, i, None] * _DL[j] + L[:, j, None] * _DL[i])
-                        for i, j in _TRI_EDGES
+                        2 * s * (L[:, i, None] * TRIANGLE_DL[j] + L[:, j, None] * TRIANGLE_DL[i])
+                        for i, j in TRIANGLE_EDGES
                     ],
                     axis=1,
                 )
             )
-            d_z.append(np.stack([2 * sign * L[:, i] * L[:, j] for i, j in _TRI_EDGES], axis=1))
-        d_xy.append(b[:, :, None] * _DL[None])  # vertical edges
+            d_z.append(np.stack([2 * sign * L[:, i] * L[:, j] for i, j in TRIANGLE_EDGES], axis=1))
+        d_xy.append(b[:, :, None] * TRIANGLE_DL[None])  # vertical edges
         d_z.append(-2 * z[:, None] * L)
         return _grad(np.concatenate(d_xy, axis=1), np.concatenate(d_z, axis=1))
 

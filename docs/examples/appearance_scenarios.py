@@ -4,22 +4,21 @@ Bridge (symmetric, Fig. 10), shelf (Fig. 11), phone stand (Fig. 12) and an arch 
 its own weight (Fig. 7, Pedersen's interpolation, v_min = 20 %), each optimized at α = 1.2 for
 the ``cells`` and the ``grid`` exemplar; one panel: a row per scenario with the C_opt shape and
 the two results, C/C_opt and the appearance energy relative to the C_opt shape's under each.
-Run ``python docs/examples/appearance_scenarios.py [--small] [--out PNG]``.
+Run ``python docs/examples/appearance_scenarios.py`` (``TORCHFEM_EXAMPLE_SMALL=1``: halved
+grids, two levels); it writes ``appearance_scenarios.png`` to ``TORCHFEM_EXAMPLE_OUT``
+(default ``out``).
 """
 
-import argparse
 import os
 from dataclasses import replace
+from pathlib import Path
 
 from matplotlib.figure import Figure
 
 from designs import appearance
 
-parser = argparse.ArgumentParser()
-parser.add_argument("--small", action="store_true", help="reduced size (tests)")
-parser.add_argument("--out", default="out/appearance_scenarios.png")
-args = parser.parse_args()
-small = args.small or os.environ.get("TORCHFEM_EXAMPLE_SMALL") == "1"
+SMALL = os.environ.get("TORCHFEM_EXAMPLE_SMALL") == "1"
+OUT = Path(os.environ.get("TORCHFEM_EXAMPLE_OUT", "out"))
 
 # (problem, finest grid): sizes divisible by 4 (8 along x for the mirrored bridge)
 SCENARIOS = {
@@ -28,7 +27,7 @@ SCENARIOS = {
     "phone_stand": (48, 48),
     "arch_selfweight": (64, 32),
 }
-if small:
+if SMALL:
     SCENARIOS = {name: (nx // 2, ny // 2) for name, (nx, ny) in SCENARIOS.items()}
     settings = appearance.Settings(
         delta=2, levels=2, iterations=[6, 3], copt_iterations=[20, 10], progress=False
@@ -69,6 +68,6 @@ for (name, reference, results), ax_row in zip(rows, axes, strict=True):
     for ax, (kind, res) in zip(ax_row[1:], results.items(), strict=True):
         rel = res.appearance_energy / res.appearance_energy_c_opt
         show(ax, res.density, f"{kind}: C/C_opt {res.compliance_ratio:.2f}, A/A_opt {rel:.2f}")
-os.makedirs(os.path.dirname(os.path.abspath(args.out)), exist_ok=True)
-fig.savefig(args.out, dpi=110)
-print("wrote", args.out)
+OUT.mkdir(parents=True, exist_ok=True)
+fig.savefig(OUT / "appearance_scenarios.png", dpi=110)
+print("wrote", OUT / "appearance_scenarios.png")

@@ -3,24 +3,23 @@ needs λ tuned per exemplar, the constrained form (C <= α C_opt) does not.
 
 For two exemplars, optimize the bridge with the blend at several λ and with the constraint at
 α = 1.2, and draw one panel: each row an exemplar, each column a λ (then the constrained result),
-with C/C_opt under each shape. Run ``python docs/examples/appearance_weighted_sum.py [--small]``.
+with C/C_opt under each shape. Run ``python docs/examples/appearance_weighted_sum.py``
+(``TORCHFEM_EXAMPLE_SMALL=1``: a 32×16 bridge, two levels); it writes
+``appearance_weighted_sum.png`` to ``TORCHFEM_EXAMPLE_OUT`` (default ``out``).
 """
 
-import argparse
 import os
 from dataclasses import replace
+from pathlib import Path
 
 from matplotlib.figure import Figure
 
 from designs import appearance
 
-parser = argparse.ArgumentParser()
-parser.add_argument("--small", action="store_true", help="reduced size (tests)")
-parser.add_argument("--out", default="out/appearance_weighted_sum.png")
-args = parser.parse_args()
-small = args.small or os.environ.get("TORCHFEM_EXAMPLE_SMALL") == "1"
+SMALL = os.environ.get("TORCHFEM_EXAMPLE_SMALL") == "1"
+OUT = Path(os.environ.get("TORCHFEM_EXAMPLE_OUT", "out"))
 
-if small:
+if SMALL:
     problem = appearance.builtin(
         "bridge", nelx=32, nely=16, volfrac=0.3, exemplar_size=40, exemplar_feature=8
     )
@@ -61,6 +60,6 @@ for (exemplar, row), ax_row in zip(rows, axes, strict=True):
 for ax in axes.ravel():
     ax.set_xticks([])
     ax.set_yticks([])
-os.makedirs(os.path.dirname(os.path.abspath(args.out)), exist_ok=True)
-fig.savefig(args.out, dpi=110)
-print("wrote", args.out)
+OUT.mkdir(parents=True, exist_ok=True)
+fig.savefig(OUT / "appearance_weighted_sum.png", dpi=110)
+print("wrote", OUT / "appearance_weighted_sum.png")

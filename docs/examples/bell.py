@@ -8,12 +8,12 @@ each of the first two pairs is locked to one tone, D6 (1174.66 Hz) and F♯7 (29
 the result directory (bell.stl in mm, the spectrum plot and 3 s of struck sound) and a picture
 of the bell's section and wall.
 
-    python docs/examples/bell.py [--small] [--out DIR]
+    python docs/examples/bell.py
 
-``--small`` (or ``TORCHFEM_EXAMPLE_SMALL=1``): a coarse mesh (for tests).
+``TORCHFEM_EXAMPLE_SMALL=1``: a coarse bell for tests (12 vertices per ring, 5 rings, 8 harmonics);
+``TORCHFEM_EXAMPLE_OUT=DIR``: the output folder (default ``out/bell``).
 """
 
-import argparse
 import json
 import os
 from pathlib import Path
@@ -25,16 +25,12 @@ from matplotlib.figure import Figure
 from designs.frequency import Problem, Settings, run
 
 torch.set_default_dtype(torch.float64)
-parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-parser.add_argument("--small", action="store_true", help="coarse mesh")
-parser.add_argument("--out", default="out/bell", help="output folder")
-args = parser.parse_args()
-small = args.small or os.environ.get("TORCHFEM_EXAMPLE_SMALL") == "1"
-out = Path(args.out)
+SMALL = os.environ.get("TORCHFEM_EXAMPLE_SMALL") == "1"
+OUT = Path(os.environ.get("TORCHFEM_EXAMPLE_OUT", "out/bell"))
 
-size = dict(n_around=12, n_profile=5, n_harmonics=8) if small else {}
+size = dict(n_around=12, n_profile=5, n_harmonics=8) if SMALL else {}
 problem = Problem(shape="bell", **size)  # D6 and F#7, each a locked pair, bronze, 3 mm wall
-result = run(problem, Settings(progress=False), out=out)
+result = run(problem, Settings(progress=False), out=OUT)
 bell, alpha = result.model, result.alpha
 s = result.summary()
 print(
@@ -67,6 +63,6 @@ bx.set_ylabel("wall (mm)")
 bx.legend(fontsize=8)
 bx.set_title("wall thickness along the profile")
 fig.tight_layout()
-fig.savefig(out / "section.png", dpi=120)
-(out / "bell.json").write_text(json.dumps(s, indent=2))
-print(f"wrote {out}/section.png, " + ", ".join(sorted(result.files)))
+fig.savefig(OUT / "section.png", dpi=120)
+(OUT / "bell.json").write_text(json.dumps(s, indent=2))
+print(f"wrote {OUT}/section.png, " + ", ".join(sorted(result.files)))

@@ -1,26 +1,25 @@
 """L-bracket and bridge with ``designs.compliance``: the pictures of docs/compliance.md.
 
-Run ``python docs/examples/compliance_gallery.py [OUT]`` (default ``out/gallery``); each design's
-result directory (result.json/npz, design.png, convergence.png) is written under OUT.
+Run ``python docs/examples/compliance_gallery.py``; each design's result directory (result.json/npz,
+design.png, convergence.png) is written under ``TORCHFEM_EXAMPLE_OUT`` (default ``out/gallery``).
 ``TORCHFEM_EXAMPLE_SMALL=1`` runs small grids for a quick check.
 """
 
 import os
-import sys
 from pathlib import Path
 
 from designs.compliance import bridge, lbracket, run
 
-small = bool(os.environ.get("TORCHFEM_EXAMPLE_SMALL"))
-out = Path(sys.argv[1]) if len(sys.argv) > 1 else Path("out/gallery")
+SMALL = os.environ.get("TORCHFEM_EXAMPLE_SMALL") == "1"
+OUT = Path(os.environ.get("TORCHFEM_EXAMPLE_OUT", "out/gallery"))
 problems = {
-    "lbracket": lbracket(20, 20, max_iter=10) if small else lbracket(80, 80),
+    "lbracket": lbracket(20, 20, max_iter=10) if SMALL else lbracket(80, 80),
     # one half of the symmetric bridge is optimized (paper 001 §5.2)
     "bridge": bridge(40, 12, max_iter=10, symmetry=["x"])
-    if small
+    if SMALL
     else bridge(120, 40, symmetry=["x"], filter="density"),
 }
 for name, problem in problems.items():
-    result = run(problem, out=out / name)
+    result = run(problem, out=OUT / name)
     summary = result.summary()
     print(f"{name}: {summary['iterations']} iterations, c = {summary['compliance']:.4f}")

@@ -5,10 +5,12 @@ their half-shifted copies) nearest its target volume fraction; a greedy pass the
 candidates to reduce the mismatched voxels across cell faces (Zhu et al. 2017, §7). The
 assembled voxel model is surfaced slab by slab, so it scales to millions of voxels.
 
-    python docs/examples/fabricate_microstructure.py [--small] [--out DIR]
+    python docs/examples/fabricate_microstructure.py
+
+``TORCHFEM_EXAMPLE_SMALL=1``: fewer cells, coarser tiles (for tests);
+``TORCHFEM_EXAMPLE_OUT=DIR``: the output folder (default ``out/fabricate_microstructure``).
 """
 
-import argparse
 import os
 from pathlib import Path
 
@@ -16,15 +18,11 @@ import numpy as np
 
 import fabrication
 
-parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-parser.add_argument("--small", action="store_true", help="fewer cells, coarser tiles")
-parser.add_argument("--out", default="out/fabricate_microstructure", help="output folder")
-args = parser.parse_args()
-small = args.small or os.environ.get("TORCHFEM_EXAMPLE_SMALL") == "1"
-out = Path(args.out)
-out.mkdir(parents=True, exist_ok=True)
+SMALL = os.environ.get("TORCHFEM_EXAMPLE_SMALL") == "1"
+OUT = Path(os.environ.get("TORCHFEM_EXAMPLE_OUT", "out/fabricate_microstructure"))
+OUT.mkdir(parents=True, exist_ok=True)
 
-cells, r = ((4, 3, 3), 12) if small else ((8, 4, 4), 32)  # 8*4*4 cells of 32^3 = 4.2M voxels
+cells, r = ((4, 3, 3), 12) if SMALL else ((8, 4, 4), 32)  # 8*4*4 cells of 32^3 = 4.2M voxels
 cell_mm = 8.0
 
 # a target volume fraction graded along x (dense at the clamped end, light at the tip)
@@ -50,5 +48,5 @@ print(
     f"{removed.removed} loose piece(s) removed"
 )
 for name in ("lattice.stl", "lattice.png"):
-    report = fabrication.export(mesh, out / name)
+    report = fabrication.export(mesh, OUT / name)
     print(f"{name}: " + ", ".join(f"{k}={v}" for k, v in report.items() if k != "path"))

@@ -4,12 +4,12 @@ Optimizes the classic MBB beam (SIMP, designs.compliance), writes its result dir
 the density into cut paths and writes SVG and DXF (laser cutter), STL (printer), STEP (CAD) and a
 PNG preview. The same as ``torchfem export RESULT --svg ... --dxf ... --stl ... --png ...``.
 
-    python docs/examples/fabricate_plate.py [--small] [--out DIR]
+    python docs/examples/fabricate_plate.py
 
-``--small`` (or ``TORCHFEM_EXAMPLE_SMALL=1``) runs a coarse, short optimization for tests.
+``TORCHFEM_EXAMPLE_SMALL=1`` runs a coarse, short optimization for tests;
+``TORCHFEM_EXAMPLE_OUT=DIR`` picks the output folder (default ``out/fabricate_plate``).
 """
 
-import argparse
 import os
 from pathlib import Path
 
@@ -17,20 +17,16 @@ import fabrication
 from designs.compliance import Settings, run
 from designs.compliance.problems import mbb
 
-parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-parser.add_argument("--small", action="store_true", help="coarse grid, few iterations")
-parser.add_argument("--out", default="out/fabricate_plate", help="output folder")
-args = parser.parse_args()
-small = args.small or os.environ.get("TORCHFEM_EXAMPLE_SMALL") == "1"
-out = Path(args.out)
-out.mkdir(parents=True, exist_ok=True)
+SMALL = os.environ.get("TORCHFEM_EXAMPLE_SMALL") == "1"
+OUT = Path(os.environ.get("TORCHFEM_EXAMPLE_OUT", "out/fabricate_plate"))
+OUT.mkdir(parents=True, exist_ok=True)
 
 # 1. optimize (the design side) and write the result directory
-nelx, nely, iters = (48, 16, 30) if small else (120, 40, 100)
-run(mbb(nelx, nely, max_iter=iters), Settings(progress=not small, plot=False), out=out / "result")
+nelx, nely, iters = (48, 16, 30) if SMALL else (120, 40, 100)
+run(mbb(nelx, nely, max_iter=iters), Settings(progress=not SMALL, plot=False), out=OUT / "result")
 
 # 2. read it back (the fabrication side knows only the directory format)
-result = fabrication.read_result(out / "result")
+result = fabrication.read_result(OUT / "result")
 
 # 3. cut paths: threshold 0.5, keep what is anchored to supports and loads, upsample x2,
 #    contours in mm (the beam 240 mm wide), 0.15 mm kerf, no bars thinner than 1 mm
@@ -41,7 +37,7 @@ print(f"removed {cut.components.removed} loose piece(s), {cut.components.removed
 
 # 4. one call per file; the suffix picks the writer
 for name in ("mbb.svg", "mbb.dxf", "mbb.stl", "mbb.step", "mbb.png"):
-    report = fabrication.export(cut, out / name, thickness_mm=3.0)
+    report = fabrication.export(cut, OUT / name, thickness_mm=3.0)
     details = ", ".join(
         f"{k}={v:.6g}" if isinstance(v, float) else f"{k}={v}"
         for k, v in report.items()

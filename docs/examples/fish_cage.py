@@ -8,12 +8,12 @@ but the silhouette moves (compare with the thickness parameterization, which kee
 the result directory (bar.stl in mm, the spectrum plot, the struck sound) and a picture of the
 rest and tuned outlines with their cages.
 
-    python docs/examples/fish_cage.py [--small] [--out DIR]
+    python docs/examples/fish_cage.py
 
-``--small`` (or ``TORCHFEM_EXAMPLE_SMALL=1``): a coarse mesh (for tests).
+``TORCHFEM_EXAMPLE_SMALL=1``: triangle edges of 20 mm instead of 10 mm (for tests);
+``TORCHFEM_EXAMPLE_OUT=DIR``: the output folder (default ``out/fish_cage``).
 """
 
-import argparse
 import json
 import os
 from pathlib import Path
@@ -25,12 +25,8 @@ from matplotlib.figure import Figure
 from designs.frequency import Problem, Settings, run
 
 torch.set_default_dtype(torch.float64)
-parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-parser.add_argument("--small", action="store_true", help="coarse mesh")
-parser.add_argument("--out", default="out/fish_cage", help="output folder")
-args = parser.parse_args()
-small = args.small or os.environ.get("TORCHFEM_EXAMPLE_SMALL") == "1"
-out = Path(args.out)
+SMALL = os.environ.get("TORCHFEM_EXAMPLE_SMALL") == "1"
+OUT = Path(os.environ.get("TORCHFEM_EXAMPLE_OUT", "out/fish_cage"))
 
 problem = Problem(
     shape="fish",
@@ -40,9 +36,9 @@ problem = Problem(
     param="cage",
     cage_points=9,
     targets=[1200.0, 2900.0, 3300.0],
-    mesh_size=0.02 if small else 0.01,
+    mesh_size=0.02 if SMALL else 0.01,
 )
-result = run(problem, Settings(progress=False), out=out)
+result = run(problem, Settings(progress=False), out=OUT)
 bar, alpha = result.model, result.alpha
 s = result.summary()
 print(
@@ -75,6 +71,6 @@ ax.set_title(
     "fish bar in a 9-point cage: " + ", ".join(f"{f:.0f}" for f in result.achieved) + " Hz"
 )
 fig.tight_layout()
-fig.savefig(out / "cage.png", dpi=120)
-(out / "fish_cage.json").write_text(json.dumps(s, indent=2))
-print(f"wrote {out}/cage.png, " + ", ".join(sorted(result.files)))
+fig.savefig(OUT / "cage.png", dpi=120)
+(OUT / "fish_cage.json").write_text(json.dumps(s, indent=2))
+print(f"wrote {OUT}/cage.png, " + ", ".join(sorted(result.files)))

@@ -6,12 +6,12 @@ optimizer (Musialski et al. 2016) tunes its first three vertical bending modes t
 its 4th and 10th harmonics. Writes per bar a result directory (bar.stl in mm, the spectrum plot
 with the targets and the struck sound), then a melody played on all bars.
 
-    python docs/examples/glockenspiel.py [--small] [--out DIR]
+    python docs/examples/glockenspiel.py
 
-``--small`` (or ``TORCHFEM_EXAMPLE_SMALL=1``): one bar on a coarse mesh (for tests).
+``TORCHFEM_EXAMPLE_SMALL=1``: one bar on a coarse mesh (for tests); ``TORCHFEM_EXAMPLE_OUT=DIR``:
+the output folder (default ``out/glockenspiel``).
 """
 
-import argparse
 import json
 import os
 from pathlib import Path
@@ -22,18 +22,14 @@ import torch
 from designs.frequency import Problem, Settings, run, synthesize, write_wav
 
 torch.set_default_dtype(torch.float64)
-parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-parser.add_argument("--small", action="store_true", help="one bar, coarse mesh")
-parser.add_argument("--out", default="out/glockenspiel", help="output folder")
-args = parser.parse_args()
-small = args.small or os.environ.get("TORCHFEM_EXAMPLE_SMALL") == "1"
-out = Path(args.out)
-out.mkdir(parents=True, exist_ok=True)
+SMALL = os.environ.get("TORCHFEM_EXAMPLE_SMALL") == "1"
+OUT = Path(os.environ.get("TORCHFEM_EXAMPLE_OUT", "out/glockenspiel"))
+OUT.mkdir(parents=True, exist_ok=True)
 
 # A minor pentatonic from A4; bar length scales like 1/sqrt(f) (bending: f ∝ t / L²)
 notes = (
     {"A4": 440.0}
-    if small
+    if SMALL
     else {"A4": 440.0, "C5": 523.25, "D5": 587.33, "E5": 659.26, "G5": 783.99}
 )
 report, sounds = {}, []
@@ -44,10 +40,10 @@ for name, pitch in notes.items():
         length=0.24 * float(np.sqrt(440.0 / pitch)),
         width=0.04,
         thickness=0.01,
-        mesh_size=0.012 if small else 0.008,
+        mesh_size=0.012 if SMALL else 0.008,
         n_harmonics=16,
     )
-    result = run(problem, Settings(progress=False), out=out / name)
+    result = run(problem, Settings(progress=False), out=OUT / name)
     s = result.summary()
     report[name] = {k: s[k] for k in ("targets_hz", "achieved_hz", "max_rel_error", "time_s")}
     print(
@@ -67,6 +63,6 @@ for k, i in enumerate(order):
     y = synthesize(*sounds[i], duration=1.5, rate=rate)
     start = int(k * step * rate)
     melody[start : start + len(y)] += y
-write_wav(out / "melody.wav", melody / np.abs(melody).max(), rate)
-(out / "glockenspiel.json").write_text(json.dumps(report, indent=2))
-print(f"wrote {out}/melody.wav and {len(notes)} tuned bars")
+write_wav(OUT / "melody.wav", melody / np.abs(melody).max(), rate)
+(OUT / "glockenspiel.json").write_text(json.dumps(report, indent=2))
+print(f"wrote {OUT}/melody.wav and {len(notes)} tuned bars")

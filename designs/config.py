@@ -52,6 +52,7 @@ __all__ = [
     "PoissonRatio",
     "PositiveFloat",
     "PositiveInt",
+    "Seed",
     "UnitInterval",
     "field_help",
     "load_toml",
@@ -64,6 +65,8 @@ Fraction = Annotated[float, Field(gt=0, le=1)]
 UnitInterval = Annotated[float, Field(ge=0, le=1)]
 #: Poisson's ratio of an isotropic solid, in (−1, 0.5).
 PoissonRatio = Annotated[float, Field(gt=-1, lt=0.5)]
+#: A random seed: torch's generators take a signed 64-bit one.
+Seed = Annotated[int, Field(ge=0, lt=2**63)]
 
 _STRICT = ConfigDict(strict=True, allow_inf_nan=False)
 

@@ -31,9 +31,9 @@ from torchfem.errors import TorchFEMError
 from ..config import (
     Config,
     Fraction,
-    NonNegativeInt,
     PoissonRatio,
     PositiveFloat,
+    Seed,
 )
 from ..domain import DesignDomain
 from .levels import exemplar_of
@@ -84,7 +84,7 @@ class PlanesProblem(Config):
     exemplar_size: Annotated[int, Field(ge=4, le=8192)] = 200
     exemplar_feature: Annotated[float, Field(gt=1)] = 20.0
     exemplar_invert: bool = False
-    exemplar_seed: NonNegativeInt = 0
+    exemplar_seed: Seed = 0
 
     def check(self) -> None:
         if self.n % 2 == 0:

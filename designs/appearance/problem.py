@@ -27,6 +27,7 @@ from ..config import (
     PoissonRatio,
     PositiveFloat,
     PositiveInt,
+    Seed,
     UnitInterval,
     load_toml,
     resolve_file,
@@ -134,7 +135,7 @@ class Problem(Config):
     exemplar_size: Annotated[int, Field(ge=4, le=8192)] = 200
     exemplar_feature: Annotated[float, Field(gt=1)] = 20.0
     exemplar_invert: bool = False
-    exemplar_seed: NonNegativeInt = 0
+    exemplar_seed: Seed = 0
 
     @property
     def nelx(self) -> int:
@@ -204,6 +205,11 @@ def _per_level(given, paper, levels):
     return [paper[min(k, len(paper) - 1)] for k in range(levels)]
 
 
+#: PatchMatch rounds: a handful converge (the paper uses one per iteration); the cap keeps a typo
+#: from running for hours
+Passes = Annotated[int, Field(ge=1, le=100)]
+
+
 @dataclass(frozen=True)
 class Settings(Config):
     """How a structure-and-appearance problem is solved (defaults: the paper's method).
@@ -257,8 +263,8 @@ class Settings(Config):
     tol: NonNegativeFloat = 1e-3
     copt_iterations: list[PositiveInt] | None = None
     copt_tol: NonNegativeFloat = 0.01
-    match_passes: PositiveInt = 1
-    first_match_passes: PositiveInt = 3
+    match_passes: Passes = 1
+    first_match_passes: Passes = 3
     move: Fraction = 0.3
     move_copt: Fraction = 0.2
     max_inner: PositiveInt = 10
@@ -267,7 +273,7 @@ class Settings(Config):
     feasibility_iterations: NonNegativeInt = 20
     margin: Annotated[float, Field(ge=0, lt=0.5)] = 1e-3
     weighted_sum: NonNegativeFloat | None = None
-    seed: NonNegativeInt = 0
+    seed: Seed = 0
     backend: str = "auto"
     checkpoint_every: NonNegativeInt = 10
     progress: bool = True

@@ -24,6 +24,7 @@ from ..config import (
     PoissonRatio,
     PositiveFloat,
     PositiveInt,
+    Seed,
     load_toml,
     resolve_file,
 )
@@ -228,7 +229,7 @@ class Settings(Config):
     max_evals: PositiveInt = 200
     start: Literal["zero", "random"] = "zero"
     start_amplitude: PositiveFloat = 0.002
-    seed: NonNegativeInt | None = None
+    seed: Seed | None = None
     extra_modes: NonNegativeInt | None = None
     checkpoint_every: NonNegativeInt = 1
     progress: bool = True

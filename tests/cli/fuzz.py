@@ -14,6 +14,7 @@ import contextlib
 import io
 import json
 import re
+import signal
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -147,25 +148,43 @@ class Outcome:
     error: BaseException | None = None
 
 
-def call(argv: list[str]) -> Outcome:
-    """Run ``torchfem ARGV`` in-process; an exception other than SystemExit is kept."""
+class Hang(BaseException):
+    """Raised in a command that runs past its bound (a BaseException, so that no handler of the
+    command catches it)."""
+
+
+def call(argv: list[str], max_seconds: float) -> Outcome:
+    """Run ``torchfem ARGV`` in-process; an exception other than SystemExit is kept. A command
+    still running after ``max_seconds`` is stopped with :class:`Hang`, so a hang fails the
+    example at once instead of stalling the suite."""
     from cli.main import main
 
+    def stop(signum, frame):
+        raise Hang(f"still running after {max_seconds:g} s")
+
     out, err = io.StringIO(), io.StringIO()
+    previous = signal.signal(signal.SIGALRM, stop)
+    signal.setitimer(signal.ITIMER_REAL, max_seconds)
     t0 = time.perf_counter()
     code, error = 0, None
-    with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
-        try:
-            code = main(argv)
-        except SystemExit as exc:
-            code = exc.code if isinstance(exc.code, int) else 1
-        except BaseException as exc:  # a traceback: the bug the fuzzer looks for
-            code, error = -1, exc
+    try:
+        with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
+            try:
+                code = main(argv)
+            except SystemExit as exc:
+                code = exc.code if isinstance(exc.code, int) else 1
+            except BaseException as exc:  # a traceback or a hang: the bugs the fuzzer looks for
+                code, error = -1, exc
+    finally:
+        signal.setitimer(signal.ITIMER_REAL, 0)
+        signal.signal(signal.SIGALRM, previous)
     return Outcome(code, out.getvalue(), err.getvalue(), time.perf_counter() - t0, error)
 
 
 def check_outcome(outcome: Outcome, argv, out_dir: Path | None, max_seconds: float) -> None:
     """Exit 0 with one JSON object, or exit 2 with one line; no leftovers; within the bound."""
+    if isinstance(outcome.error, Hang):
+        raise AssertionError(f"{outcome.error} (the bound): {argv}")
     if outcome.error is not None:
         raise AssertionError(f"traceback for {argv}") from outcome.error
     assert outcome.code in (0, 2), (argv, outcome.code, outcome.stderr[-500:])

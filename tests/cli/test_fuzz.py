@@ -13,7 +13,7 @@ import itertools
 from pathlib import Path
 
 import pytest
-from hypothesis import HealthCheck, given, settings
+from hypothesis import HealthCheck, Phase, given, settings
 from hypothesis import strategies as st
 
 from .fuzz import (
@@ -34,6 +34,9 @@ FUZZ = settings(
     derandomize=True,
     database=None,
     suppress_health_check=list(HealthCheck),
+    # no shrinking: a failing example is reported as drawn, since shrinking a hang would rerun
+    # it (up to its bound each time) for many minutes
+    phases=(Phase.explicit, Phase.generate),
 )
 
 
@@ -232,8 +235,7 @@ def test_command_line_fuzz(command, paths, tmp_path, monkeypatch):
         elif out_kind == "bad":
             full += ["--out", unusable]
         full.append("--json")
-        outcome = call(full)
-        check_outcome(outcome, full, out, bound)
+        check_outcome(call(full, bound), full, out, bound)
 
     one()
 

@@ -1,9 +1,17 @@
 import os
 
-import pytest
-import torch
-
+# One thread per test process, for torch and for the BLAS and OpenMP pools (read when their
+# libraries load, hence before the imports; example scripts run as subprocesses inherit it).
+# The suite's problems are small, where thread hand-offs cost more than they save; `make test`
+# runs one pytest-xdist worker per core instead.
+for _pool in ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS"):
+    os.environ[_pool] = "1"
 os.environ.setdefault("VTK_DEFAULT_OPENGL_WINDOW", "vtkEGLRenderWindow")
+
+import pytest  # noqa: E402
+import torch  # noqa: E402
+
+torch.set_num_threads(1)
 
 
 @pytest.fixture(autouse=True)
@@ -14,14 +22,3 @@ def _float64_and_seed():
     torch.manual_seed(0)
     yield
     torch.set_default_dtype(old)
-
-
-@pytest.fixture
-def one_thread():
-    """One intra-op thread for modules of small dense kernels (``pytestmark =
-    pytest.mark.usefixtures("one_thread")``): as fast on an idle machine and several times faster
-    on a loaded one, where thread hand-offs dominate tiny tensor ops."""
-    old = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(old)

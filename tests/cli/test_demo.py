@@ -13,8 +13,8 @@ import numpy as np
 import pytest
 import svgelements
 import trimesh
+from helpers import usage_error
 
-from cli.main import main
 from fabrication import read_result
 
 pytestmark = pytest.mark.slow  # one 60 x 20 optimization, about 10 s on an idle core
@@ -140,8 +140,5 @@ def test_pictures_decode_at_their_sizes(demo):
 
 def test_out_that_is_a_file_is_one_line_exit_2(tmp_path, capsys):
     (tmp_path / "taken").write_text("a file")
-    with pytest.raises(SystemExit) as exc:
-        main(["demo", "--out", str(tmp_path / "taken")])
-    err = capsys.readouterr().err
-    assert exc.value.code == 2
+    err = usage_error(capsys, ["demo", "--out", str(tmp_path / "taken")])
     assert err == f"torchfem: error: --out '{tmp_path / 'taken'}' is a file, not a folder\n"

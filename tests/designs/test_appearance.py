@@ -5,6 +5,7 @@ import cv2
 import numpy as np
 import pytest
 import torch
+from helpers import check_mirrored_x
 
 from designs.appearance import (
     ExemplarIndex,
@@ -376,21 +377,10 @@ def test_level_model_passive_symmetry_and_kosaka_swan_average():
     p = builtin("bridge_symmetric", nelx=16, nely=8)
     m = _level(p, (16, 8)).domain
     assert m.copies == 2
-    xd = torch.rand(m.n_vars, dtype=torch.float64)
-    x = m.full(xd).reshape(16, 8)
-    torch.testing.assert_close(x, x.flip(0))  # mirrored about the vertical mid-line
+    # mirrored about the vertical mid-line; the gradient of f(full(x*)) / S is the average of the
+    # two copies' gradients
+    x = check_mirrored_x(m, (16, 8))
     assert bool((x[:, -1] == 1).all())  # the passive deck
-    torch.testing.assert_close(m.design(m.full(xd)), xd)
-    # the gradient of f(full(x*)) / S is the average of the two copies' gradients
-    xg = xd.clone().requires_grad_(True)
-    C = m.compliance(xg)
-    (g_star,) = torch.autograd.grad(C / m.copies, xg)
-    xf = m.full(xd).clone().requires_grad_(True)
-    sol = m.elasticity.solve(m.stiffness(xf), forces=m.forces(xf))
-    (g_full,) = torch.autograd.grad(sol.compliance(), xf)
-    gf = g_full.reshape(16, 8)
-    avg = (0.5 * (gf + gf.flip(0))).reshape(-1)[m.representatives]
-    torch.testing.assert_close(g_star, avg)
 
 
 def test_self_weight_loads_and_gradient():

@@ -1,14 +1,10 @@
 """Interleaved planes in 3D (Martínez et al. 2015 §5.3): two crossing planks solved as one 3D
 problem."""
 
-import os
-import subprocess
-import sys
-from pathlib import Path
-
 import numpy as np
 import pytest
 import torch
+from helpers import run_example
 
 from designs.appearance import ExemplarIndex, PlanesProblem, Settings, make_exemplar, run
 from designs.appearance.energy import binary_appearance_energy, match_counts
@@ -17,8 +13,6 @@ from designs.appearance.matching import random_matches
 from designs.appearance.planes import PlanesLevel
 from torchfem.errors import TorchFEMError
 from torchfem.interpolation import simp
-
-ROOT = Path(__file__).resolve().parents[2]
 
 
 def _planes(problem, backend="auto"):
@@ -140,12 +134,6 @@ def test_joint_run_keeps_the_bound_and_beats_the_c_opt_shape(tmp_path):
 
 @pytest.mark.slow
 def test_planes_example_runs_small(tmp_path):
-    env = dict(os.environ, TORCHFEM_EXAMPLE_SMALL="1")
-    script = ROOT / "docs" / "examples" / "appearance_planes.py"
-    p = subprocess.run(
-        [sys.executable, str(script), "--out", str(tmp_path / "ex")],
-        env=env, cwd=ROOT, capture_output=True, text=True, timeout=600,
-    )  # fmt: skip
-    assert p.returncode == 0, p.stderr
+    run_example("appearance_planes.py", tmp_path / "ex")
     for name in ("planes.png", "plank_a.svg", "plank_b.svg"):
         assert (tmp_path / "ex" / name).exists()

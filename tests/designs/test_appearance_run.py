@@ -2,20 +2,16 @@
 directory and its files, the CLI and the docs example."""
 
 import json
-import os
 import re
-import subprocess
-import sys
 from dataclasses import replace
-from pathlib import Path
 
 import numpy as np
 import pytest
+from helpers import run_example
 
 from cli.main import main
 from designs.appearance import Settings, builtin, compliance_reference, run
 
-ROOT = Path(__file__).resolve().parents[2]
 # two levels of 8x4 and 16x8 cells, N = 5: the whole flow in seconds
 TINY = Settings(delta=2, levels=2, iterations=[4, 2], copt_iterations=[10, 5], progress=False)
 
@@ -151,42 +147,22 @@ def test_cli_errors(tmp_path, capsys):
 
 @pytest.mark.slow
 def test_docs_example_runs_small(tmp_path):
-    env = dict(os.environ, TORCHFEM_EXAMPLE_SMALL="1")
-    script = ROOT / "docs" / "examples" / "appearance_bridge.py"
-    p = subprocess.run(
-        [sys.executable, str(script), "--out", str(tmp_path / "ex")],
-        env=env, cwd=ROOT, capture_output=True, text=True, timeout=600,
-    )  # fmt: skip
-    assert p.returncode == 0, p.stderr
+    run_example("appearance_bridge.py", tmp_path / "ex")
     assert (tmp_path / "ex" / "shape.svg").exists() and (tmp_path / "ex" / "panel.png").exists()
 
 
 @pytest.mark.slow
 def test_weighted_sum_example_runs_small(tmp_path):
     """Paper Fig. 5 panel script: the blend A + λ C at several λ against the constrained form."""
-    env = dict(os.environ, TORCHFEM_EXAMPLE_SMALL="1")
-    script = ROOT / "docs" / "examples" / "appearance_weighted_sum.py"
-    out = tmp_path / "ws.png"
-    p = subprocess.run(
-        [sys.executable, str(script), "--out", str(out)],
-        env=env, cwd=ROOT, capture_output=True, text=True, timeout=900,
-    )  # fmt: skip
-    assert p.returncode == 0, p.stderr
-    assert out.read_bytes()[:4] == b"\x89PNG"
+    run_example("appearance_weighted_sum.py", tmp_path, timeout=900)
+    assert (tmp_path / "appearance_weighted_sum.png").read_bytes()[:4] == b"\x89PNG"
 
 
 @pytest.mark.slow
 def test_scenarios_example_runs_small(tmp_path):
     """Paper Figs. 7, 10-12: symmetric bridge, shelf, phone stand and self-weight arch, two
     exemplars each; the script prints C/C_opt per run and writes the panel."""
-    env = dict(os.environ, TORCHFEM_EXAMPLE_SMALL="1")
-    script = ROOT / "docs" / "examples" / "appearance_scenarios.py"
-    out = tmp_path / "scenarios.png"
-    p = subprocess.run(
-        [sys.executable, str(script), "--out", str(out)],
-        env=env, cwd=ROOT, capture_output=True, text=True, timeout=1200,
-    )  # fmt: skip
-    assert p.returncode == 0, p.stderr
-    assert out.read_bytes()[:4] == b"\x89PNG"
+    p = run_example("appearance_scenarios.py", tmp_path, timeout=1200)
+    assert (tmp_path / "appearance_scenarios.png").read_bytes()[:4] == b"\x89PNG"
     ratios = [float(v) for v in re.findall(r"C/C_opt ([0-9.]+)", p.stdout)]
     assert len(ratios) == 8 and max(ratios) <= 1.2 * (1 + 2e-3), p.stdout

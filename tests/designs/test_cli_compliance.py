@@ -3,6 +3,7 @@
 import json
 
 import pytest
+from helpers import usage_error
 
 from cli.main import main
 
@@ -56,10 +57,9 @@ def test_cli_config_and_3d(tmp_path, capsys):
     ],
 )
 def test_cli_user_errors(tmp_path, capsys, args, message):
-    with pytest.raises(SystemExit) as exc:
-        main(["run", "compliance", *args, "--out", str(tmp_path / "x"), "--no-progress"])
-    assert exc.value.code == 2
-    err = capsys.readouterr().err
+    err = usage_error(
+        capsys, ["run", "compliance", *args, "--out", str(tmp_path / "x"), "--no-progress"]
+    )
     assert message in err and "Traceback" not in err
 
 
@@ -83,10 +83,9 @@ def test_cli_config_errors(tmp_path, capsys, text, message):
     valid."""
     cfg = tmp_path / "p.toml"
     cfg.write_text(text + "\n")
-    with pytest.raises(SystemExit) as exc:
-        main(["run", "compliance", "--config", str(cfg), "--out", str(tmp_path / "x")])
-    assert exc.value.code == 2
-    err = capsys.readouterr().err
+    err = usage_error(
+        capsys, ["run", "compliance", "--config", str(cfg), "--out", str(tmp_path / "x")]
+    )
     assert err.count("\n") == 1 and err.startswith("torchfem: error: "), err
     assert message in err, err
 
@@ -94,7 +93,7 @@ def test_cli_config_errors(tmp_path, capsys, text, message):
 def test_cli_out_is_a_file(tmp_path, capsys):
     target = tmp_path / "file"
     target.write_text("x")
-    with pytest.raises(SystemExit) as exc:
-        main(["run", "compliance", "--nelx", "6", "--nely", "3", "--out", str(target)])
-    assert exc.value.code == 2
-    assert "exists and is not a directory" in capsys.readouterr().err
+    err = usage_error(
+        capsys, ["run", "compliance", "--nelx", "6", "--nely", "3", "--out", str(target)]
+    )
+    assert "exists and is not a directory" in err

@@ -4,6 +4,7 @@ surrogate gradient, self-weight, volume bounds and anchors, on grids and on gene
 import numpy as np
 import pytest
 import torch
+from helpers import check_mirrored_x
 
 from designs.compliance import Settings, bridge, mbb, run
 from designs.domain import DesignDomain, mirror_orbits
@@ -101,19 +102,8 @@ def test_mirror_orbits_and_the_design_map_keep_the_design_symmetric():
     assert solid[0, 0] and solid[7, 0] and solid.sum() == 2
     assert void[1, 3] and void[6, 3] and void.sum() == 2
     assert domain.copies == 2 and domain.n_vars == (32 - 4) // 2
-    xd = torch.rand(domain.n_vars, dtype=torch.float64)
-    x = domain.full(xd).reshape(8, 4)
-    torch.testing.assert_close(x, x.flip(0))
-    torch.testing.assert_close(domain.design(domain.full(xd)), xd)
-    # Kosaka & Swan: the gradient of f / copies is the mean of the copies' gradients
-    xg = xd.clone().requires_grad_(True)
-    (g_star,) = torch.autograd.grad(domain.compliance(xg) / domain.copies, xg)
-    xf = domain.full(xd).clone().requires_grad_(True)
-    sol = domain.elasticity.solve(domain.stiffness(xf), forces=domain.forces(xf))
-    (g_full,) = torch.autograd.grad(sol.compliance(), xf)
-    gf = g_full.reshape(8, 4)
-    mean = (0.5 * (gf + gf.flip(0))).reshape(-1)[domain.representatives]
-    torch.testing.assert_close(g_star, mean)
+    # symmetric designs; Kosaka & Swan: the gradient of f / copies is the mean of the copies'
+    check_mirrored_x(domain, (8, 4))
 
 
 def test_a_symmetric_problem_reduced_follows_the_full_problem_under_mma():

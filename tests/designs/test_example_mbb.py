@@ -28,7 +28,7 @@ def test_mbb_example_small(capsys, monkeypatch):
 
 def test_compliance_gallery_small(tmp_path, capsys, monkeypatch):
     monkeypatch.setitem(os.environ, "TORCHFEM_EXAMPLE_SMALL", "1")
-    monkeypatch.setattr(sys, "argv", ["compliance_gallery.py", str(tmp_path)])
+    monkeypatch.setitem(os.environ, "TORCHFEM_EXAMPLE_OUT", str(tmp_path))
     runpy.run_path(str(ROOT / "docs" / "examples" / "compliance_gallery.py"), run_name="__main__")
     out = capsys.readouterr().out
     assert "lbracket: 10 iterations" in out and "bridge: 10 iterations" in out

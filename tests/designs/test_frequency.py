@@ -13,9 +13,6 @@ from torchfem.materials import Isotropic
 ALU = Isotropic(69e9, 0.33, 2700.0)
 
 
-pytestmark = pytest.mark.usefixtures("one_thread")
-
-
 def test_uniform_bar_matches_beam_theory():
     """Free-free bending of a uniform bar, L/h = 30: Euler–Bernoulli f_n = (β_n L)² c h /
     (2π L² √12), β₁L = 4.7300, β₂L = 7.8532. Shear and rotary inertia (Timoshenko) lower the FE

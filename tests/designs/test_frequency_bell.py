@@ -20,9 +20,6 @@ SMALL = dict(shape="bell", n_around=12, n_profile=5, n_harmonics=8)
 SPARE = Settings(extra_modes=2, progress=False)
 
 
-pytestmark = pytest.mark.usefixtures("one_thread")
-
-
 def test_bell_defaults_are_bronze_and_two_locked_pairs():
     """shape="bell" switches the None fields to the bell's defaults (plates keep aluminium)."""
     p = Problem(shape="bell").resolved()

@@ -13,9 +13,8 @@ from torchfem.harmonics import SoftClamp
 from torchfem.materials import Isotropic
 
 ALU = Isotropic(69e9, 0.33, 2700.0)
-
-
-pytestmark = pytest.mark.usefixtures("one_thread")
+# the fish of Musialski et al. 2016 (Table 3) in 8 mm plate, every mode, outline moved by a cage
+FISH = dict(shape="fish", length=0.2, modes="all", param="cage", thickness=0.008)
 
 
 def test_mean_value_coordinates_partition_and_linear_precision():
@@ -91,16 +90,7 @@ def test_affine_cage_motion_gives_the_stretched_bar():
 
 
 def test_cage_frequency_gradient_matches_finite_differences():
-    p = Problem(
-        shape="fish",
-        length=0.2,
-        modes="all",
-        param="cage",
-        cage_points=6,
-        thickness=0.008,
-        mesh_size=0.03,
-        targets=[1200.0, 2800.0],
-    )
+    p = Problem(**FISH, cage_points=6, mesh_size=0.03, targets=[1200.0, 2800.0])
     props = frequency_properties(p, Settings(extra_modes=2))
     m = props.bar.n_params
     a = (1e-3 * torch.randn(m)).requires_grad_(True)
@@ -120,16 +110,7 @@ def test_fish_cage_tuned_to_three_frequencies():
     parameters), its first three modes tuned with subspace projection; every target within the
     tolerance (0.1 %), the outline moved while the thickness stayed, and the result directory's
     record holds both cages."""
-    p = Problem(
-        shape="fish",
-        length=0.2,
-        modes="all",
-        param="cage",
-        cage_points=9,
-        thickness=0.008,
-        mesh_size=0.02,
-        targets=[1200.0, 2900.0, 3300.0],
-    )
+    p = Problem(**FISH, cage_points=9, mesh_size=0.02, targets=[1200.0, 2900.0, 3300.0])
     s = Settings(extra_modes=3, max_evals=60, progress=False)
     r = run(p, s)
     assert r.optimizer.converged, r.optimizer.reason

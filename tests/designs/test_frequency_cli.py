@@ -7,11 +7,10 @@ import matplotlib.image
 import numpy as np
 import pytest
 import trimesh
+from helpers import usage_error
 from scipy.io import wavfile
 
 from cli.main import main
-
-pytestmark = pytest.mark.usefixtures("one_thread")
 
 
 def _run(capsys, *argv) -> dict:
@@ -118,9 +117,6 @@ def test_clear_errors(tmp_path, capsys, argv, message):
         (tmp_path / "text.csv").write_text("x,y\n0,0\nten,0\n0,10\n")
         argv = [str(tmp_path / "text.csv") if a == "TEXT.csv" else a for a in argv]
     argv = [str(tmp_path / a) if a.startswith("missing") else a for a in argv]
-    with pytest.raises(SystemExit) as exc:
-        main(["run", *argv, "--out", str(tmp_path / "x")])
-    assert exc.value.code == 2
-    err = capsys.readouterr().err
+    err = usage_error(capsys, ["run", *argv, "--out", str(tmp_path / "x")])
     assert message in err and "Traceback" not in err
     assert not (tmp_path / "x" / "result.json").exists()

@@ -5,14 +5,12 @@ import json
 import numpy as np
 import pytest
 import trimesh
+from helpers import usage_error
 from scipy.io import wavfile
 
 from cli.main import main
 
 SMALL = ["--around", "12", "--rings", "5", "--harmonics", "8"]
-
-
-pytestmark = pytest.mark.usefixtures("one_thread")
 
 
 def test_run_frequency_bell_json(tmp_path, capsys):
@@ -62,8 +60,7 @@ def test_run_frequency_bell_json(tmp_path, capsys):
     ],
 )
 def test_bell_clear_errors(tmp_path, capsys, argv, message):
-    with pytest.raises(SystemExit) as exc:
-        main(["run", "frequency", "--shape", "bell", *SMALL, *argv, "--out", str(tmp_path)])
-    assert exc.value.code == 2
-    err = capsys.readouterr().err
+    err = usage_error(
+        capsys, ["run", "frequency", "--shape", "bell", *SMALL, *argv, "--out", str(tmp_path)]
+    )
     assert message in err and "Traceback" not in err

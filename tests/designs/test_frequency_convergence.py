@@ -14,7 +14,6 @@ import torch
 
 from designs.frequency import Problem, build_model, frequency_properties
 
-pytestmark = pytest.mark.usefixtures("one_thread")
 ROOT = Path(__file__).resolve().parents[2]
 
 #: Table 1's bar and targets (its first four vertical bending modes to 1 : 4 : 10 : 18.2) and

@@ -2,28 +2,14 @@
 directories, STL, plots of the documented pixel sizes and WAVs."""
 
 import json
-import os
-import subprocess
-import sys
-from pathlib import Path
 
 import matplotlib.image
 import pytest
 import trimesh
+from helpers import run_example
 from scipy.io import wavfile
 
-EXAMPLES = Path(__file__).parents[2] / "docs" / "examples"
-ENV = {**os.environ, "TORCHFEM_EXAMPLE_SMALL": "1", "OMP_NUM_THREADS": "1",
-       "OPENBLAS_NUM_THREADS": "1"}  # fmt: skip
-
-
-def _example(name, out):
-    proc = subprocess.run(
-        [sys.executable, str(EXAMPLES / name), "--out", str(out)],
-        capture_output=True, text=True, env=ENV, timeout=600,
-    )  # fmt: skip
-    assert proc.returncode == 0, proc.stderr[-2000:]
-    return proc.stdout
+ONE_THREAD = {"OMP_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1"}
 
 
 def _pixels(path):
@@ -32,7 +18,7 @@ def _pixels(path):
 
 @pytest.mark.slow
 def test_glockenspiel_example(tmp_path):
-    _example("glockenspiel.py", tmp_path)
+    run_example("glockenspiel.py", tmp_path, **ONE_THREAD)
     bar = tmp_path / "A4"
     stl = trimesh.load_mesh(bar / "bar.stl")
     assert stl.is_watertight and stl.extents[0] == pytest.approx(240.0)  # mm
@@ -48,7 +34,7 @@ def test_glockenspiel_example(tmp_path):
 
 @pytest.mark.slow
 def test_fish_cage_example(tmp_path):
-    _example("fish_cage.py", tmp_path)
+    run_example("fish_cage.py", tmp_path, **ONE_THREAD)
     assert trimesh.load_mesh(tmp_path / "bar.stl").is_watertight
     assert _pixels(tmp_path / "cage.png") == (480, 840)
     rep = json.loads((tmp_path / "fish_cage.json").read_text())
@@ -57,7 +43,7 @@ def test_fish_cage_example(tmp_path):
 
 @pytest.mark.slow
 def test_bell_example(tmp_path):
-    _example("bell.py", tmp_path)
+    run_example("bell.py", tmp_path, **ONE_THREAD)
     stl = trimesh.load_mesh(tmp_path / "bell.stl")
     assert stl.is_watertight and stl.extents[0] == pytest.approx(100.0)  # mouth diameter, mm
     assert _pixels(tmp_path / "section.png") == (432, 960)

@@ -9,8 +9,6 @@ import pytest
 from designs.frequency import Problem, Settings, run
 from torchfem.errors import TorchFEMError
 
-pytestmark = pytest.mark.usefixtures("one_thread")
-
 #: Table 1's targets on a coarse bar from a random start: 5 outer iterations.
 BAR = Problem(targets=[440.0, 1760.0, 4400.0, 8000.0], mesh_size=0.012)
 RANDOM = dict(start="random", seed=1, start_amplitude=0.001, sound=False, progress=False)

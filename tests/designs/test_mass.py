@@ -19,8 +19,6 @@ from designs.mass import (
 )
 from torchfem.errors import TorchFEMError
 
-pytestmark = pytest.mark.usefixtures("one_thread")
-
 
 def test_hollow_mass_properties_match_trimesh():
     """Outer minus inner solid, by the divergence theorem, against trimesh's mass properties of

@@ -12,6 +12,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 import torch
+from helpers import run_example
 
 from designs.material import (
     Fidelity,
@@ -115,18 +116,7 @@ def test_direct_path_matches_torch_autograd(as_mesh):
     pytest.importorskip("pypardiso")
     grid = Grid((3, 2, 2), cell_size=(1.0, 0.5, 0.7))
     mesh = Mesh(grid.nodes * torch.tensor([1.0, 1.0, 1.3]), grid.cells) if as_mesh else grid
-    end = mesh.select_nodes(lambda x: x[:, 0] > 3 - 1e-9)
-    mid = mesh.select_nodes(lambda x: (x[:, 0] - 1.0).abs() < 1e-9)
-    f1 = torch.tensor([[0.0, 0.0, -1.0]]).expand(len(end), 3).clone()
-    f2 = torch.tensor([[0.0, 0.5, 0.0]]).expand(len(end), 3).clone()
-    p = Problem(
-        mesh=mesh,
-        fixed=mesh.select_nodes(lambda x: x[:, 0] < 1e-9),
-        load_cases=(LoadCase(end, f1, torch.cat([end, mid])), LoadCase(end, f2, end)),
-        E_min=0.1,
-        E_max=10.0,
-        E_ref=1.0,
-    ).with_synthetic_targets(torch.linspace(1.0, 3.0, 12))
+    p = _two_case_cantilever((3, 2, 2), mesh)  # 12 cells, observed also at x = 1
     fast, ref = Fidelity(p), Fidelity(p, backend="splu")
     assert fast.direct is not None and ref.direct is None
     x = np.random.default_rng(1).uniform(0.5, 4.0, 12)
@@ -143,10 +133,11 @@ def test_direct_path_matches_torch_autograd(as_mesh):
     assert fast.factorizations == n
 
 
-def _two_case_cantilever(shape=(6, 3, 3)):
-    """A cantilever grid with two load cases (one also observed at mid-length) and a linearly
-    varying synthetic ground truth."""
-    mesh = Grid(shape, cell_size=1.0)
+def _two_case_cantilever(shape=(6, 3, 3), mesh=None):
+    """A cantilever (by default a grid of unit cells; ``mesh``: a mesh of ``shape[0]`` unit cells
+    along x) with two load cases (one also observed at mid-length) and a linearly varying
+    synthetic ground truth."""
+    mesh = Grid(shape, cell_size=1.0) if mesh is None else mesh
     lx = shape[0]
     end = mesh.select_nodes(lambda x: x[:, 0] > lx - 1e-9)
     mid = mesh.select_nodes(lambda x: (x[:, 0] - lx // 2).abs() < 1e-9)
@@ -620,18 +611,7 @@ def test_mesh_from_file_roundtrip(tmp_path):
 
 
 def test_example_runs_small(tmp_path):
-    import os
-
-    env = dict(os.environ, TORCHFEM_EXAMPLE_SMALL="1", TORCHFEM_EXAMPLE_OUT=str(tmp_path))
-    proc = subprocess.run(
-        [sys.executable, str(ROOT / "docs/examples/material_l0_vs_l2.py")],
-        capture_output=True,
-        text=True,
-        cwd=ROOT,
-        env=env,
-        timeout=600,
-    )
-    assert proc.returncode == 0, proc.stderr
+    proc = run_example("material_l0_vs_l2.py", tmp_path)
     import re
 
     from matplotlib.image import imread

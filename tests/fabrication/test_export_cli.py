@@ -9,6 +9,7 @@ import trimesh
 from fab_fields import annulus, sphere
 from fab_readback import dxf_rings, signed_area, svg_rings
 from fab_resultdirs import write_result
+from helpers import usage_error
 
 from cli.main import main
 from fabrication import keep_components
@@ -22,6 +23,15 @@ def _run(capsys, *argv):
     return code, out
 
 
+def _export_json(capsys, result, stem, width_mm):
+    """``torchfem export RESULT --svg STEM.svg --dxf STEM.dxf --stl STEM.stl --png STEM.png
+    --width-mm WIDTH_MM --kerf-mm 0 --json``: (exit code, captured output, the files by format)."""
+    files = {f: f"{stem}.{f}" for f in ("svg", "dxf", "stl", "png")}
+    outputs = [a for f, p in files.items() for a in (f"--{f}", p)]
+    argv = ["export", str(result), *outputs, "--width-mm", str(width_mm), "--kerf-mm", "0"]
+    return *_run(capsys, *argv, "--json"), files
+
+
 @pytest.fixture()
 def result2d(tmp_path):
     d = annulus()
@@ -32,18 +42,7 @@ def result2d(tmp_path):
 
 
 def test_export_2d_json(result2d, tmp_path, capsys):
-    files = {f: str(tmp_path / f"part.{f}") for f in ("svg", "dxf", "stl", "png")}
-    code, out = _run(
-        capsys,
-        "export",
-        str(result2d),
-        *[a for f, p in files.items() for a in (f"--{f}", p)],
-        "--width-mm",
-        "96",
-        "--kerf-mm",
-        "0",
-        "--json",
-    )
+    code, out, files = _export_json(capsys, result2d, tmp_path / "part", 96)
     assert code == 0 and out.err == ""
     rep = json.loads(out.out)  # exactly one JSON object
     assert rep["cell_size_mm"] == [2.0, 2.0]
@@ -125,10 +124,7 @@ def test_bad_input_one_line_and_exit_2(tmp_path, capsys, monkeypatch, setup, ext
     args = ["export", str(res)]
     if setup != "none" and not any(a.startswith("--svg") for a in extra):
         args += ["--svg", str(tmp_path / "a.svg")]
-    with pytest.raises(SystemExit) as exc:
-        main(args + extra)
-    err = capsys.readouterr().err
-    assert exc.value.code == 2
+    err = usage_error(capsys, args + extra)
     assert len(err.strip().splitlines()) == 1 and match in err
 
 
@@ -162,18 +158,7 @@ def test_mbb_from_torchfem_run_through_export(tmp_path, capsys):
         "--json",
     )
     assert code == 0, out.err
-    files = {f: str(tmp_path / f"mbb.{f}") for f in ("svg", "dxf", "stl", "png")}
-    code, out = _run(
-        capsys,
-        "export",
-        str(res),
-        *[a for f, p in files.items() for a in (f"--{f}", p)],
-        "--width-mm",
-        "180",
-        "--kerf-mm",
-        "0",
-        "--json",
-    )
+    code, out, files = _export_json(capsys, res, tmp_path / "mbb", 180)
     assert code == 0, out.err
     rep = {f["format"]: f for f in json.loads(out.out)["files"]}
     data = read_result(res)

@@ -9,9 +9,9 @@ import numpy as np
 import pytest
 from fab_fields import annulus, sphere
 from fab_resultdirs import write_result
+from helpers import usage_error
 
 import fabrication.exporters
-from cli.main import main
 from torchfem.errors import TorchFEMError
 
 
@@ -120,10 +120,7 @@ def test_bad_export_is_one_line_exit_2_and_writes_nothing(tmp_path, capsys, case
     outputs = ["--svg", str(tmp_path / "a.svg"), "--stl", str(tmp_path / "a.stl")]
     if setup == "sphere":  # a printable result: the STL alone would be fine
         outputs += ["--3mf", str(tmp_path / "a.3mf")]
-    with pytest.raises(SystemExit) as exc:
-        main(["export", str(res), *outputs, *extra])
-    err = capsys.readouterr().err
-    assert exc.value.code == 2
+    err = usage_error(capsys, ["export", str(res), *outputs, *extra])
     assert len(err.splitlines()) == 1 and err.startswith("torchfem: error: "), err
     assert "Traceback" not in err
     assert re.search(message, err), err
@@ -143,19 +140,17 @@ def test_bad_export_is_one_line_exit_2_and_writes_nothing(tmp_path, capsys, case
 def test_bad_render_is_one_line_exit_2_and_writes_nothing(tmp_path, capsys, setup, extra, message):
     res = tmp_path / "r"
     make_result(res, setup)
-    with pytest.raises(SystemExit) as exc:
-        main(["render", str(res), "--png", str(tmp_path / "a.png"), *extra])
-    err = capsys.readouterr().err
-    assert exc.value.code == 2 and len(err.splitlines()) == 1 and re.search(message, err), err
+    err = usage_error(capsys, ["render", str(res), "--png", str(tmp_path / "a.png"), *extra])
+    assert len(err.splitlines()) == 1 and re.search(message, err), err
     assert sorted(os.listdir(tmp_path)) == ["r"]
 
 
 def test_render_of_a_mesh_file_without_triangles(tmp_path, capsys):
     (tmp_path / "empty.stl").write_text("solid empty\nendsolid empty\n")
-    with pytest.raises(SystemExit) as exc:
-        main(["render", str(tmp_path / "empty.stl"), "--png", str(tmp_path / "a.png")])
-    err = capsys.readouterr().err
-    assert exc.value.code == 2 and "holds no triangles" in err and len(err.splitlines()) == 1
+    err = usage_error(
+        capsys, ["render", str(tmp_path / "empty.stl"), "--png", str(tmp_path / "a.png")]
+    )
+    assert "holds no triangles" in err and len(err.splitlines()) == 1
     assert sorted(os.listdir(tmp_path)) == ["empty.stl"]
 
 
@@ -171,9 +166,7 @@ def test_a_failing_writer_leaves_every_file_as_it_was(tmp_path, capsys, monkeypa
 
     monkeypatch.setitem(fabrication.exporters._EXPORTERS, ".dxf", broken_dxf)
     args = ["export", str(res), "--svg", str(tmp_path / "a.svg"), "--dxf", str(tmp_path / "a.dxf")]
-    with pytest.raises(SystemExit) as exc:
-        main(args + ["--png", str(tmp_path / "a.png")])
-    assert exc.value.code == 2
-    assert capsys.readouterr().err == "torchfem: error: the DXF writer failed\n"
+    err = usage_error(capsys, args + ["--png", str(tmp_path / "a.png")])
+    assert err == "torchfem: error: the DXF writer failed\n"
     assert sorted(os.listdir(tmp_path)) == ["a.svg", "r"]
     assert (tmp_path / "a.svg").read_text() == "old svg"

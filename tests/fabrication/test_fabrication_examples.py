@@ -1,34 +1,20 @@
 """The fabrication example runs end to end at reduced size: MBB optimization -> result directory
 -> SVG, DXF, STL, STEP, PNG that read back with the expected sizes."""
 
-import os
-import subprocess
-import sys
-from pathlib import Path
-
 import matplotlib.image
 import numpy as np
 import pytest
 import trimesh
 from fab_readback import dxf_rings, signed_area, svg_rings
+from helpers import run_example
 
 from fabrication import cut_paths, read_result
-
-EXAMPLE = Path(__file__).parents[2] / "docs" / "examples" / "fabricate_plate.py"
 
 
 @pytest.mark.slow
 def test_fabricate_plate_example(tmp_path):
     pytest.importorskip("cadquery")
-    env = {**os.environ, "TORCHFEM_EXAMPLE_SMALL": "1"}
-    proc = subprocess.run(
-        [sys.executable, str(EXAMPLE), "--out", str(tmp_path)],
-        capture_output=True,
-        text=True,
-        env=env,
-        timeout=600,
-    )
-    assert proc.returncode == 0, proc.stderr[-2000:]
+    run_example("fabricate_plate.py", tmp_path)
     result = read_result(tmp_path / "result")
     assert result.design == "compliance" and result.dim == 2
     assert result.anchors.any()
@@ -55,19 +41,8 @@ def test_fabricate_plate_example(tmp_path):
     assert matplotlib.image.imread(tmp_path / "mbb.png").shape[:2] == (500, 1050)
 
 
-MICRO = EXAMPLE.parent / "fabricate_microstructure.py"
-
-
 def test_fabricate_microstructure_example(tmp_path):
-    env = {**os.environ, "TORCHFEM_EXAMPLE_SMALL": "1"}
-    proc = subprocess.run(
-        [sys.executable, str(MICRO), "--out", str(tmp_path)],
-        capture_output=True,
-        text=True,
-        env=env,
-        timeout=600,
-    )
-    assert proc.returncode == 0, proc.stderr[-2000:]
+    proc = run_example("fabricate_microstructure.py", tmp_path)
     # the example's small lattice: 4 x 3 x 3 cells of 8 mm, 12 voxels a side, 62208 voxels of
     # which 19 872 are solid (volume fraction 0.32, graded from 0.45 to 0.15 along x)
     voxel_mm3 = 19_872 * (8.0 / 12) ** 3

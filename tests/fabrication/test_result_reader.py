@@ -82,8 +82,9 @@ def test_bad_result_directories(tmp_path, kind, match):
 
 
 def test_round_trip_with_the_designs_writer(tmp_path):
-    """The seam: what designs.write_result writes, fabrication.read_result reads unchanged."""
-    designs = pytest.importorskip("designs")
+    """The seam: what designs.result.write_result writes, fabrication.read_result reads
+    unchanged."""
+    designs = pytest.importorskip("designs.result")
     anchors = np.zeros((40, 40), bool)
     anchors[:, 0] = True
     res = designs.Result(

@@ -10,8 +10,6 @@ from torchfem import Elasticity, Grid, Isotropic, Modal
 from torchfem.filters import DensityFilter, SensitivityFilter
 from torchfem.linalg import available_backends, solve
 
-pytestmark = pytest.mark.usefixtures("one_thread")
-
 #: iterative backends solve to this relative residual here, so that the finite differences of
 #: gradcheck (eps 1e-6) see the exact solution's derivative
 TIGHT = {"rtol": 1e-13}

@@ -8,6 +8,7 @@ import meshio
 import numpy as np
 import pytest
 import torch
+from helpers import volume_meshes
 
 from torchfem import Elasticity, Grid, Isotropic, Mesh, TorchFEMError
 from torchfem.io import read_mesh, read_mesh_compact, write_mesh
@@ -28,14 +29,7 @@ def shuffled(mesh, seed=0):
 
 def meshes():
     g = Grid((2, 2, 1), cell_size=(0.5, 0.4, 0.3), origin=(1.0, -2.0, 0.5))
-    return {
-        "hexahedron": g,
-        "tetra": hex_to_tetra(g),
-        "tetra10": hex_to_tetra(g, order=2),
-        "wedge": hex_to_wedge(g),
-        "wedge15": hex_to_wedge(g, order=2),
-        "quad": Grid((3, 2), cell_size=0.25),
-    }
+    return {**volume_meshes(g), "quad": Grid((3, 2), cell_size=0.25)}
 
 
 FORMATS = {

@@ -4,9 +4,10 @@ closed forms; gradients by gradcheck."""
 import numpy as np
 import pytest
 import torch
+from helpers import volume_meshes
 
 from torchfem import Grid, Mesh, TorchFEMError, mass_properties, surface_mass_properties
-from torchfem.mesh_tools import boundary_faces_by_size, hex_to_tetra, hex_to_wedge, to_quadratic
+from torchfem.mesh_tools import boundary_faces_by_size, to_quadratic
 
 trimesh = pytest.importorskip("trimesh")
 
@@ -90,14 +91,7 @@ def test_surface_errors():
 def box_volume_meshes():
     """The box [0, 1] × [0, 2] × [0, 3] as H8, T4, T10, W6 and W15 meshes, nodes rotated and
     shifted (the same rigid motion as the reference trimesh box)."""
-    g = Grid((2, 3, 4), cell_size=(0.5, 2 / 3, 0.75))
-    return {
-        "hexahedron": g,
-        "tetra": hex_to_tetra(g),
-        "tetra10": hex_to_tetra(g, order=2),
-        "wedge": hex_to_wedge(g),
-        "wedge15": hex_to_wedge(g, order=2),
-    }
+    return volume_meshes(Grid((2, 3, 4), cell_size=(0.5, 2 / 3, 0.75)))
 
 
 @pytest.mark.parametrize("kind", ["hexahedron", "tetra", "tetra10", "wedge", "wedge15"])

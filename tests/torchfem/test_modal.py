@@ -31,9 +31,6 @@ from torchfem.modal import (
 E, NU, RHO = 1000.0, 0.3, 1.0
 
 
-pytestmark = pytest.mark.usefixtures("one_thread")
-
-
 def beam(L, shape, clamped=True, E=E, nu=NU, rho=RHO):
     """Square 1 × 1 beam along x, meshed by a Grid of H8; clamped at x = 0 or free-free."""
     nx, ny, nz = shape

@@ -7,8 +7,6 @@ import torch
 from torchfem import Elasticity, Grid, Isotropic
 from torchfem.linalg import available_backends
 
-pytestmark = pytest.mark.usefixtures("one_thread")
-
 
 def cantilever(shape, n_cases=1):
     grid = Grid(shape)

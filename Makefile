@@ -26,8 +26,11 @@ $(STAMP): pyproject.toml $(LOCK)
 demo: $(STAMP)
 	$(BIN)/torchfem demo --out out
 
+# one pytest-xdist worker per core (tests/conftest.py gives each one thread); the slow tests
+# (hypothesis fuzzing, whole design runs) are taken first by whichever worker is free
+PYTEST_ARGS ?= -n auto --dist worksteal
 test: $(STAMP)
-	$(BIN)/python -m pytest -q
+	$(BIN)/python -m pytest -q $(PYTEST_ARGS)
 
 docs: $(STAMP)
 	NO_MKDOCS_2_WARNING=1 $(BIN)/mkdocs build --strict

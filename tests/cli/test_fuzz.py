@@ -3,17 +3,19 @@ command and per reader, at small sizes. Each ends with exit 0 or a one-line erro
 traceback, no hang past a bound, no partial output file.
 
 The examples are derandomized (the same 1,000 inputs on every run), so a failure in CI repeats
-on a laptop; ``pytest --hypothesis-seed=N`` explores other inputs locally.
+on a laptop. ``TORCHFEM_FUZZ_SEED=N pytest tests/cli/test_fuzz.py`` draws other inputs, from
+seed N (``--hypothesis-seed`` cannot: derandomized tests ignore it).
 """
 
 from __future__ import annotations
 
 import importlib
 import itertools
+import os
 from pathlib import Path
 
 import pytest
-from hypothesis import HealthCheck, Phase, given, settings
+from hypothesis import HealthCheck, Phase, given, seed, settings
 from hypothesis import strategies as st
 
 from .fuzz import (
@@ -28,16 +30,18 @@ from .fuzz import (
 )
 
 EXAMPLES = 1000
+SEED = os.environ.get("TORCHFEM_FUZZ_SEED")
 FUZZ = settings(
     max_examples=EXAMPLES,
     deadline=None,
-    derandomize=True,
+    derandomize=SEED is None,
     database=None,
     suppress_health_check=list(HealthCheck),
     # no shrinking: a failing example is reported as drawn, since shrinking a hang would rerun
     # it (up to its bound each time) for many minutes
     phases=(Phase.explicit, Phase.generate),
 )
+SEEDED = seed(int(SEED)) if SEED is not None else (lambda test: test)
 
 
 def cases(paths) -> dict:
@@ -215,6 +219,7 @@ def test_command_line_fuzz(command, paths, tmp_path, monkeypatch):
     counter = itertools.count()
     names = st.one_of(st.just("out"), st.text(min_size=1, max_size=8), st.just("a/b/c"))
 
+    @SEEDED
     @FUZZ
     @given(
         argv=command_lines(parser, fixed, paths, skip=skip, garbage=garbage),
@@ -251,6 +256,7 @@ def test_config_reader_fuzz(module, tmp_path):
     keys = config_keys(design.Problem)
     path = tmp_path / "p.toml"
 
+    @SEEDED
     @FUZZ
     @given(data=configs(keys))
     def one(data):

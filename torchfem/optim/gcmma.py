@@ -38,7 +38,8 @@ class GCMMA(_MMABase):
     ----------
     params : as :class:`MMA`; ``move`` (default 1.0, no limit beyond the asymptotes) is an extra
         move limit as a fraction of ``upper − lower``.
-    asyinit, asyincr, asydecr, albefa, a0, a, c, d, epsimin : as :class:`MMA`.
+    **options : as :class:`MMA` (``asyinit``, ``asyincr``, ``asydecr``, ``albefa``, ``a0``,
+        ``a``, ``c``, ``d``, ``epsimin``).
     raa0eps, raaeps : lower bounds on the curvature parameters (1e-6).
     max_inner : inner iterations per step (15).
     raa_memory : each step starts its curvatures at ``max(formula, raa_memory · final value of

@@ -185,11 +185,12 @@ class MMA(_MMABase):
     params : tensors or param groups. Groups may set ``lower``, ``upper`` (scalars or tensors of
         the parameter's shape), ``move`` (fraction of ``upper − lower``, default 0.5),
         ``asyinit`` (0.5), ``asyincr`` (1.2), ``asydecr`` (0.7).
-    a0, a, c, d : constants of Svanberg's standard form (defaults 1, 0, 1000, 1: the artificial
-        ``y_i`` make an infeasible subproblem solvable at a high price).
-    epsimin : final barrier parameter of the interior-point subproblem solver.
-    albefa : how far inside the asymptotes the subproblem's bounds stay (0.1: a tenth of the
-        distance from ``x``).
+    **options : by keyword, the defaults of every group's ``asyinit``, ``asyincr``,
+        ``asydecr``; ``a0``, ``a``, ``c``, ``d``, the constants of Svanberg's standard form
+        (defaults 1, 0, 1000, 1: the artificial ``y_i`` make an infeasible subproblem solvable
+        at a high price); ``epsimin``, the final barrier parameter of the interior-point
+        subproblem solver (1e-7); ``albefa``, how far inside the asymptotes the subproblem's
+        bounds stay (0.1: a tenth of the distance from ``x``).
 
     Notes
     -----

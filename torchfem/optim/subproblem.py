@@ -65,11 +65,13 @@ def dual_subsolv(low, upp, alfa, beta, p0, q0, P, Q, b, c, d, tol=1e-10, max_ite
 
     Parameters
     ----------
-    as :func:`subsolv` (without ``a0``, ``a``: ``a = 0``); ``tol``: stop when the projected
-    gradient (the constraint violation and complementarity) of each constraint is below
-    ``tol · (1 + |b_i| + Σ_j (P_ij/(u_j−x_j) + Q_ij/(x_j−l_j)))``, relative to the terms it sums;
-    ``max_iter``: iteration cap; ``lam0``: start (default all ones; negative entries are
-    clipped to 0).
+    low, upp, alfa, beta, p0, q0, P, Q, b, c, d : as :func:`subsolv` (without ``a0`` and
+        ``a``: here ``a = 0``).
+    tol : stop when the projected gradient (the constraint violation and complementarity) of
+        each constraint is below ``tol · (1 + |b_i| + Σ_j (P_ij/(u_j−x_j) + Q_ij/(x_j−l_j)))``,
+        relative to the terms it sums.
+    max_iter : iteration cap.
+    lam0 : start (default all ones; negative entries are clipped to 0).
 
     Returns
     -------

@@ -47,6 +47,8 @@ from torchfem.errors import TorchFEMError
 __all__ = [
     "Config",
     "Fraction",
+    "Iterations",
+    "IterationsOrZero",
     "NonNegativeFloat",
     "NonNegativeInt",
     "PoissonRatio",
@@ -65,6 +67,10 @@ Fraction = Annotated[float, Field(gt=0, le=1)]
 UnitInterval = Annotated[float, Field(ge=0, le=1)]
 #: Poisson's ratio of an isotropic solid, in (−1, 0.5).
 PoissonRatio = Annotated[float, Field(gt=-1, lt=0.5)]
+#: An iteration or evaluation cap. Runs stop on their own tolerances first; the upper bound
+#: turns a mistyped cap (10^9 for 10^3) into an error instead of a run that never ends.
+Iterations = Annotated[int, Field(ge=1, le=10**6)]
+IterationsOrZero = Annotated[int, Field(ge=0, le=10**6)]
 #: A random seed: torch's generators take a signed 64-bit one.
 Seed = Annotated[int, Field(ge=0, lt=2**63)]
 

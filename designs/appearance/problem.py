@@ -22,6 +22,8 @@ from torchfem.errors import TorchFEMError
 from ..config import (
     Config,
     Fraction,
+    Iterations,
+    IterationsOrZero,
     NonNegativeFloat,
     NonNegativeInt,
     PoissonRatio,
@@ -259,18 +261,18 @@ class Settings(Config):
     eps: PositiveFloat = 1e-4
     lambda_occ: NonNegativeFloat = 20.0
     levels: Annotated[int, Field(ge=1, le=8)] = 3
-    iterations: list[NonNegativeInt] | None = None
+    iterations: list[IterationsOrZero] | None = None
     tol: NonNegativeFloat = 1e-3
-    copt_iterations: list[PositiveInt] | None = None
+    copt_iterations: list[Iterations] | None = None
     copt_tol: NonNegativeFloat = 0.01
     match_passes: Passes = 1
     first_match_passes: Passes = 3
     move: Fraction = 0.3
     move_copt: Fraction = 0.2
-    max_inner: PositiveInt = 10
+    max_inner: Iterations = 10
     raa_memory: UnitInterval = 0.0
     filter: Literal["none", "sensitivity"] = "none"
-    feasibility_iterations: NonNegativeInt = 20
+    feasibility_iterations: IterationsOrZero = 20
     margin: Annotated[float, Field(ge=0, lt=0.5)] = 1e-3
     weighted_sum: NonNegativeFloat | None = None
     seed: Seed = 0

@@ -20,6 +20,7 @@ from torchfem.errors import TorchFEMError
 from ..config import (
     Config,
     Fraction,
+    Iterations,
     NonNegativeFloat,
     NonNegativeInt,
     PoissonRatio,
@@ -146,7 +147,7 @@ class Problem(Config):
     beta_every: PositiveInt = 40
     optimizer: Literal["oc", "mma", "gcmma"] = "oc"
     move: Fraction = 0.2
-    max_iter: PositiveInt = 200
+    max_iter: Iterations = 200
     tol: NonNegativeFloat = 0.01
     loads: list[Load] = field(default_factory=list)
     supports: list[Support] = field(default_factory=list)

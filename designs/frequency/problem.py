@@ -20,6 +20,7 @@ from torchfem.errors import TorchFEMError
 
 from ..config import (
     Config,
+    Iterations,
     NonNegativeInt,
     PoissonRatio,
     PositiveFloat,
@@ -226,7 +227,7 @@ class Settings(Config):
     subspace: bool = True
     tau: Annotated[float, Field(gt=0, lt=1)] = 0.75
     tol: PositiveFloat = 1e-3
-    max_evals: PositiveInt = 200
+    max_evals: Iterations = 200
     start: Literal["zero", "random"] = "zero"
     start_amplitude: PositiveFloat = 0.002
     seed: Seed | None = None

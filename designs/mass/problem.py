@@ -20,6 +20,7 @@ from torchfem.errors import TorchFEMError
 
 from ..config import (
     Config,
+    Iterations,
     NonNegativeFloat,
     NonNegativeInt,
     PositiveFloat,
@@ -168,8 +169,8 @@ class Settings(Config):
     tau: Annotated[float, Field(gt=0, lt=1)] = 0.75
     tol: PositiveFloat = 1e-4
     gtol: NonNegativeFloat = 1e-12
-    max_evals: PositiveInt = 300
-    max_outer: PositiveInt = 300
+    max_evals: Iterations = 300
+    max_outer: Iterations = 300
     checkpoint_every: NonNegativeInt = 1
     progress: bool = True
 

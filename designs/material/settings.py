@@ -9,7 +9,14 @@ from pydantic import Field
 
 from torchfem.errors import TorchFEMError
 
-from ..config import Config, NonNegativeFloat, NonNegativeInt, PositiveFloat, PositiveInt
+from ..config import (
+    Config,
+    Iterations,
+    IterationsOrZero,
+    NonNegativeFloat,
+    NonNegativeInt,
+    PositiveFloat,
+)
 
 #: Settings that change neither the iterates nor the stopping rule's path: a checkpoint may be
 #: resumed with other values of these (a larger iteration cap included).
@@ -65,16 +72,16 @@ class Settings(Config):
         or cm).
     """
 
-    max_iterations: PositiveInt = 300
-    inner_iterations: PositiveInt = 30
-    l2_iterations: PositiveInt = 1000
+    max_iterations: Iterations = 300
+    inner_iterations: Iterations = 30
+    l2_iterations: Iterations = 1000
     eps_abs: PositiveFloat = 1e-2
     eps_rel: NonNegativeFloat = 1e-3
     stationarity: PositiveFloat = 0.05
-    patience: PositiveInt = 30
-    min_iterations: NonNegativeInt = 2
+    patience: Iterations = 30
+    min_iterations: IterationsOrZero = 2
     gtol: NonNegativeFloat = 1e-12
-    refit_iterations: NonNegativeInt = 30
+    refit_iterations: IterationsOrZero = 30
     min_region: Annotated[float, Field(ge=0, lt=1)] = 0.01
     region_tol: PositiveFloat = 1e-2
     palette: tuple[PositiveFloat, ...] | None = None

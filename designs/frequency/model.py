@@ -14,6 +14,12 @@ from .cage import CageBar, make_cage
 from .outline import fish, read_outline, rectangle, rectangle_mesh, star, triangulate
 from .problem import Problem
 
+#: The most triangles a plate mesh may have (or vertices a bell surface): about 100 times the
+#: finest meshes of the docs. Every triangle carries a column of harmonics through the dense
+#: eigen-solves, so a mesh size typed in millimetres instead of metres would exhaust memory
+#: long before it finished; refused before meshing instead.
+MAX_ELEMENTS = 200_000
+
 
 def build_model(problem: Problem) -> ExtrudedBar:
     """The model of ``problem`` (its None fields resolved): an :class:`ExtrudedBar`, a
@@ -22,6 +28,7 @@ def build_model(problem: Problem) -> ExtrudedBar:
     p = problem.resolved()
     material = Isotropic(p.E, p.nu, p.density)
     if p.is_bell:
+        _check_size(p.n_around * p.n_profile, "bell vertices", "fewer n_around or n_profile")
         V, F = bell_surface(p.height, p.mouth_radius, p.n_around, p.n_profile)
         return OffsetSolid(V, F, material, p.thickness, tuple(p.bounds), p.n_harmonics)
     symmetric = p.modes == "vertical"
@@ -45,6 +52,7 @@ def _triangulation(p: Problem, symmetric: bool):
     if p.shape == "bar":
         nx = 2 * max(1, round(p.length / h / 2))
         ny = 2 * max(1, round(p.width / h / 2))
+        _check_size(2 * nx * ny, "triangles", f"a mesh_size above {h:g} m")
         pts, tri = rectangle_mesh(p.length, p.width, nx, ny)
         return pts, tri, rectangle(p.length, p.width)
     if p.shape == "fish":
@@ -53,12 +61,27 @@ def _triangulation(p: Problem, symmetric: bool):
         poly = star(p.length / 2, 0.55 * p.length / 2)
     else:
         poly = read_outline(p.shape, p.outline_scale)
+    _check_size(_area(poly) / (np.sqrt(3) / 4 * h * h), "triangles", f"a mesh_size above {h:g} m")
     if symmetric:
         _check_symmetric(poly)
         pts, tri = _mirror_triangulation(poly, h)
     else:
         pts, tri = triangulate(poly, h)
     return pts, tri, poly
+
+
+def _check_size(n, what, advice) -> None:
+    if n > MAX_ELEMENTS:
+        raise TorchFEMError(
+            f"the model would have about {n:.3g} {what}, more than the {MAX_ELEMENTS:,} this "
+            f"design solves: use {advice}"
+        )
+
+
+def _area(poly) -> float:
+    """Area of the outline ``poly`` (n, 2) by the shoelace formula."""
+    x, y = np.asarray(poly, dtype=float).T
+    return 0.5 * abs(float(x @ np.roll(y, -1) - y @ np.roll(x, -1)))
 
 
 def _check_symmetric(poly) -> None:

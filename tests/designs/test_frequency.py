@@ -170,3 +170,19 @@ def test_block_mass_eigensolve_equals_full_mass():
     bad[xy] = 1e-3 * float(M[(pattern.row == 0) & (pattern.col == 0)])  # couples x and y
     with pytest.raises(TorchFEMError, match="mass_block"):
         eigsh(pattern, K, bad, 14, sigma=sigma, backend="splu", mass_block=3)
+
+
+@pytest.mark.parametrize(
+    "kw, count",
+    [
+        (dict(length=1e7, mesh_size=0.03), "1.33e+09 triangles"),  # metres typed as micrometres
+        (dict(shape="fish", mesh_size=1e-5), "3.16e+08 triangles"),
+        (dict(shape="bell", n_around=10_000, n_profile=100), "1e+06 bell vertices"),
+    ],
+)
+def test_a_model_too_fine_to_solve_is_refused_before_meshing(kw, count):
+    """The element count comes from the outline's area and the mesh size (a 10^7 m bar at
+    3 cm had the fuzzer's process killed for memory); the message says what to change."""
+    with pytest.raises(TorchFEMError, match="more than the 200,000 this design solves") as exc:
+        build_model(Problem(targets=[900.0], **kw))
+    assert count in str(exc.value)

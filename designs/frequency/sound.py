@@ -10,6 +10,7 @@ frequency). Written with scipy.io.wavfile as 16-bit PCM; the plot with matplotli
 
 from __future__ import annotations
 
+import warnings
 from pathlib import Path
 
 import numpy as np
@@ -28,13 +29,21 @@ def synthesize(frequencies, amplitudes, *, duration=2.0, rate=44100, t60=1.5, f_
     """A decaying sum of partials, float64 in [−1, 1], shape (duration · rate,).
 
     ``t60`` is the time for the lowest partial to decay by 60 dB; partial i decays in
-    t60 · f_ref / f_i (``f_ref`` defaults to the lowest frequency).
+    t60 · f_ref / f_i (``f_ref`` defaults to the lowest frequency). Partials at or above the
+    Nyquist frequency ``rate / 2`` cannot be sampled and are left out; with none below it the
+    signal is silent (and a warning says so).
     """
     f = np.asarray(frequencies, dtype=float)
     a = np.asarray(amplitudes, dtype=float)
     keep = (f > 0) & (f < rate / 2)
     f, a = f[keep], a[keep]
     t = np.arange(int(duration * rate)) / rate
+    if not len(f):
+        warnings.warn(
+            f"every mode lies above {rate / 2:g} Hz, half the sample rate: the sound is silent",
+            stacklevel=2,
+        )
+        return np.zeros_like(t)
     f_ref = f.min() if f_ref is None else f_ref
     tau = (t60 * f_ref / f) / np.log(1000.0)  # exp(−t/τ) = 10⁻³ at its own t60
     y = (a[:, None] * np.sin(2 * np.pi * f[:, None] * t) * np.exp(-t / tau[:, None])).sum(0)

@@ -186,3 +186,14 @@ def test_a_model_too_fine_to_solve_is_refused_before_meshing(kw, count):
     with pytest.raises(TorchFEMError, match="more than the 200,000 this design solves") as exc:
         build_model(Problem(targets=[900.0], **kw))
     assert count in str(exc.value)
+
+
+def test_a_sound_with_every_mode_above_nyquist_is_silent_with_a_warning():
+    """A bar of very low density rings above 22 kHz; the WAV is then silence, not a crash."""
+    from designs.frequency.sound import synthesize
+
+    with pytest.warns(UserWarning, match="above 22050 Hz"):
+        y = synthesize([30e3, 45e3], [1.0, 0.5], duration=0.1)
+    assert y.shape == (4410,) and not y.any()
+    y = synthesize([440.0, 30e3], [1.0, 0.5], duration=0.1)  # the audible partial alone
+    assert np.abs(y).max() == pytest.approx(1.0)

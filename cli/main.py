@@ -13,6 +13,7 @@ import argparse
 import importlib
 import os
 import sys
+import warnings
 
 COMMANDS = ("cli.info", "cli.verify", "cli.demo", "cli.export", "cli.render")
 RUNNERS: tuple[str, ...] = (
@@ -75,13 +76,15 @@ def build_parser(argv: list[str] | None = None) -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
-    from .output import fail
+    from .output import fail, warn
 
     argv = sys.argv[1:] if argv is None else list(argv)
     try:
-        parser = build_parser(argv)
-        args = parser.parse_args(argv)
-        return int(args.func(args) or 0)
+        with warnings.catch_warnings():
+            warnings.showwarning = warn
+            parser = build_parser(argv)
+            args = parser.parse_args(argv)
+            return int(args.func(args) or 0)
     except KeyboardInterrupt as exc:
         fail(str(exc) or "interrupted", code=130)
     except BrokenPipeError:  # the reader of stdout went away (| head): stop quietly

@@ -32,10 +32,19 @@ def _short(v):
     return f"{v:.4g}" if isinstance(v, float) else v
 
 
+def _one_line(message) -> str:
+    """Control characters a user typed (a newline, a carriage return inside an argument) shown
+    escaped, so a message stays one line."""
+    return "".join(c if c.isprintable() else repr(c)[1:-1] for c in str(message))
+
+
 def fail(message: str, code: int = 2) -> None:
-    """Exit with a one-line reason on stderr (no traceback for user mistakes). Control
-    characters a user typed (a newline, a carriage return inside an argument) are shown
-    escaped, so the reason stays one line."""
-    line = "".join(c if c.isprintable() else repr(c)[1:-1] for c in str(message))
-    print(f"torchfem: error: {line}", file=sys.stderr)
+    """Exit with a one-line reason on stderr (no traceback for user mistakes)."""
+    print(f"torchfem: error: {_one_line(message)}", file=sys.stderr)
     raise SystemExit(code)
+
+
+def warn(message, category=None, filename=None, lineno=None, file=None, line=None) -> None:
+    """A warning as one line on stderr, ``torchfem: warning: ...`` (a ``warnings.showwarning``
+    for the command line, where the source line of the warning means nothing to a user)."""
+    print(f"torchfem: warning: {_one_line(message)}", file=sys.stderr)

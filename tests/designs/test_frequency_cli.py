@@ -120,3 +120,16 @@ def test_clear_errors(tmp_path, capsys, argv, message):
     err = usage_error(capsys, ["run", *argv, "--out", str(tmp_path / "x")])
     assert message in err and "Traceback" not in err
     assert not (tmp_path / "x" / "result.json").exists()
+
+
+def test_warnings_are_one_line_and_the_run_still_writes_its_files(tmp_path, capsys):
+    """A bar of 0.6 kg/m³ rings above 22 kHz: exit 0, the silent sound.wav written, and the
+    warning one ``torchfem: warning:`` line (no source line of the library)."""
+    argv = ["run", "frequency", "--mesh-size", "0.03", "--harmonics", "8", "--max-evals", "1"]
+    argv += ["--density", "0.614", "--sound", "--no-progress", "--out", str(tmp_path)]
+    assert main(argv) == 0
+    err = capsys.readouterr().err
+    warning = "every mode lies above 22050 Hz, half the sample rate: the sound is silent"
+    assert err == f"torchfem: warning: {warning}\n"
+    rate, pcm = wavfile.read(tmp_path / "sound.wav")
+    assert rate == 44100 and not pcm.any()

@@ -14,10 +14,10 @@ from .cage import CageBar, make_cage
 from .outline import fish, read_outline, rectangle, rectangle_mesh, star, triangulate
 from .problem import Problem
 
-#: The most triangles a plate mesh may have (or vertices a bell surface): about 100 times the
-#: finest meshes of the docs. Every triangle carries a column of harmonics through the dense
-#: eigen-solves, so a mesh size typed in millimetres instead of metres would exhaust memory
-#: long before it finished; refused before meshing instead.
+#: The most triangles a plate mesh may have (or vertices a bell surface): some 400 times the
+#: finest mesh of the docs (480 triangles). Every triangle carries a column of harmonics through
+#: the dense eigen-solves, so a mesh size typed in millimetres instead of metres would exhaust
+#: memory long before it finished; refused before meshing instead.
 MAX_ELEMENTS = 200_000
 
 
@@ -61,7 +61,10 @@ def _triangulation(p: Problem, symmetric: bool):
         poly = star(p.length / 2, 0.55 * p.length / 2)
     else:
         poly = read_outline(p.shape, p.outline_scale)
-    _check_size(_area(poly) / (np.sqrt(3) / 4 * h * h), "triangles", f"a mesh_size above {h:g} m")
+    from shapely.geometry import Polygon
+
+    area = Polygon(poly).area
+    _check_size(area / (np.sqrt(3) / 4 * h * h), "triangles", f"a mesh_size above {h:g} m")
     if symmetric:
         _check_symmetric(poly)
         pts, tri = _mirror_triangulation(poly, h)
@@ -76,12 +79,6 @@ def _check_size(n, what, advice) -> None:
             f"the model would have about {n:.3g} {what}, more than the {MAX_ELEMENTS:,} this "
             f"design solves: use {advice}"
         )
-
-
-def _area(poly) -> float:
-    """Area of the outline ``poly`` (n, 2) by the shoelace formula."""
-    x, y = np.asarray(poly, dtype=float).T
-    return 0.5 * abs(float(x @ np.roll(y, -1) - y @ np.roll(x, -1)))
 
 
 def _check_symmetric(poly) -> None:

@@ -9,6 +9,7 @@ seed N (``--hypothesis-seed`` cannot: derandomized tests ignore it).
 
 from __future__ import annotations
 
+import collections
 import importlib
 import itertools
 import os
@@ -140,8 +141,8 @@ def cases(paths) -> dict:
             "fresh",
             0.1,
         ),  # fmt: skip
-        "export": (["export", results], ("--json",), 120.0, None, 0.1),
-        "render": (["render", results], ("--json",), 60.0, None, 0.1),
+        "export": (["export", results, "--svg", "part.svg"], ("--json",), 120.0, None, 0.1),
+        "render": (["render", results, "--png", "view.png"], ("--json",), 60.0, None, 0.1),
         "demo": (["demo"], ("--json", "--out"), 30.0, "bad", 0.5),
         "verify": (["verify"], ("--json",), 30.0, None, 1.0),
         "info": (["info"], ("--json",), 30.0, None, 1.0),
@@ -212,11 +213,15 @@ def paths(tmp_path_factory):
     ],  # fmt: skip
 )
 def test_command_line_fuzz(command, paths, tmp_path, monkeypatch):
+    """Each example: exit 0 with one JSON object, or exit 2 with one line (check_outcome). Over
+    the run: all 1,000 examples ran, mistakes were drawn, and for the commands that have a valid
+    small run the fuzzer reached it too (so the inputs do not all stop at the parser)."""
     fixed, skip, bound, out_kind, garbage = cases(paths)[command]
     words = [w for w in fixed if isinstance(w, str)][: 2 if command.startswith("run") else 1]
     parser = _subparser(words)
     monkeypatch.chdir(tmp_path)  # relative output names land here
     counter = itertools.count()
+    codes = collections.Counter()
     names = st.one_of(st.just("out"), st.text(min_size=1, max_size=8), st.just("a/b/c"))
 
     @SEEDED
@@ -240,36 +245,74 @@ def test_command_line_fuzz(command, paths, tmp_path, monkeypatch):
         elif out_kind == "bad":
             full += ["--out", unusable]
         full.append("--json")
-        check_outcome(call(full, bound), full, out, bound)
+        outcome = call(full, bound)
+        check_outcome(outcome, full, out, bound)
+        codes[outcome.code] += 1
 
     one()
+    assert sum(codes.values()) == EXAMPLES, codes
+    assert codes[2] > 0, codes
+    if out_kind == "fresh" or command in ("export", "render"):
+        assert codes[0] > 0, codes
+
+
+def valid_table(module) -> dict:
+    """A small valid problem table of the design ``module``, which the drawn keys override (so a
+    mistake in one key is met beside valid others)."""
+    if module == "designs.compliance":
+        from designs.compliance import mbb
+
+        table = mbb(nelx=12, nely=4).to_dict()
+    elif module == "designs.appearance":
+        from designs.appearance import builtin
+
+        table = builtin("bridge", nelx=16, nely=8).to_dict()
+    elif module == "designs.material":
+        end = {"box": [[4, 0, 0], [4, 1, 1]]}
+        table = {
+            "mesh": {"grid": {"shape": [4, 1, 1], "cell_size": 1.0}},
+            "material": {"nu": 0.3, "E_min": 0.1, "E_max": 10.0, "E_ref": 1.0},
+            "fixed": {"vertices": {"box": [[0, 0, 0], [0, 1, 1]]}},
+            "load_cases": [{"force_vertices": end, "force": [0, 0, -1.0], "target_vertices": end}],
+            "ground_truth": {"E": [3.0, 3.0, 1.0, 1.0]},
+        }
+    else:  # frequency and mass: every key has a default
+        table = {}
+    return {k: v for k, v in table.items() if v is not None}  # TOML has no null
 
 
 @pytest.mark.slow
 @pytest.mark.parametrize("module", READERS)
 def test_config_reader_fuzz(module, tmp_path):
-    """Problem.from_toml on generated tables over the problem's own keys (wrong types, NaN,
-    nesting, unknown keys): a Problem, or a TorchFEMError naming the key."""
+    """Problem.from_toml on a valid table with generated keys over the problem's own (wrong
+    types, NaN, nesting, unknown keys): a Problem, or a TorchFEMError naming the key."""
     from torchfem.errors import TorchFEMError
 
     design = importlib.import_module(module)
     keys = config_keys(design.Problem)
+    base = valid_table(module)
     path = tmp_path / "p.toml"
+    outcomes = collections.Counter()
 
     @SEEDED
     @FUZZ
     @given(data=configs(keys))
     def one(data):
-        path.write_text(to_toml(data), encoding="utf-8")
+        path.write_text(to_toml({**base, **data}), encoding="utf-8")
         try:
             problem = design.Problem.from_toml(path)
         except (TorchFEMError, OSError) as exc:  # OSError: a file the table names is missing
             message = str(exc)
             assert "\n" not in message.strip() and message, message
+            outcomes["refused"] += 1
         else:
             assert isinstance(problem, design.Problem)
+            outcomes["built"] += 1
 
     one()
+    # every example ran, and the tables drawn include valid ones as well as mistakes
+    assert sum(outcomes.values()) == EXAMPLES, outcomes
+    assert outcomes["refused"] > 0 and outcomes["built"] > 0, outcomes
 
 
 @pytest.mark.parametrize("module", READERS)

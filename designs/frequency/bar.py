@@ -27,6 +27,8 @@ from torchfem.harmonics import SoftClamp, manifold_harmonics
 from torchfem.linalg import eigsh
 from torchfem.materials import Isotropic
 
+from ..wedge_layer import WedgeLayer
+
 
 @dataclass(frozen=True)
 class Modes:
@@ -120,24 +122,17 @@ class ExtrudedBar:
         return torch.zeros_like(alpha)
 
     def _build_connectivity(self):
-        tri = self.triangles
-        nv = len(self.points)
-        e = np.sort(np.concatenate([tri[:, [0, 1]], tri[:, [1, 2]], tri[:, [2, 0]]]), axis=1)
-        edges, inv = np.unique(e, axis=0, return_inverse=True)
+        layer = WedgeLayer(self.triangles, len(self.points))
+        edges, nv = layer.edges, len(self.points)
         ne = len(edges)
-        t_edges = inv.reshape(3, -1).T  # (t, 3): edges (0,1), (1,2), (2,0)
-        # node blocks: bottom corners, top corners, bottom mids, top mids, vertical mids
-        bot, top = np.arange(nv), nv + np.arange(nv)
-        bmid, tmid = 2 * nv + np.arange(ne), 2 * nv + ne + np.arange(ne)
+        bot, bmid = np.arange(nv), 2 * nv + np.arange(ne)
         vmid = 2 * nv + 2 * ne + np.arange(nv)
-        cells = np.concatenate(
-            [bot[tri], top[tri], bmid[t_edges], tmid[t_edges], vmid[tri]], axis=1
-        )
+        self.layer = layer
         self.edges = edges
-        self.cells = torch.as_tensor(cells)
-        self.n_nodes = 3 * nv + 2 * ne
+        self.cells = layer.cells
+        self.n_nodes = layer.n_nodes
         d = 3
-        self.cell_dofs = (self.cells[:, :, None] * d + torch.arange(d)).reshape(len(cells), -1)
+        self.cell_dofs = (self.cells[:, :, None] * d + torch.arange(d)).reshape(len(self.cells), -1)
         xy = np.concatenate(
             [
                 self.points,

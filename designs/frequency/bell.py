@@ -140,18 +140,7 @@ class OffsetSolid(ExtrudedBar):
     def nodes(self, alpha: torch.Tensor) -> torch.Tensor:
         """Wedge nodes (n_nodes, 3): inner corners, outer corners, inner and outer edge mids,
         mid-wall nodes (the bar's block order, inner = bottom, outer = top)."""
-        xo = self.points_t.to(alpha)
-        xi = self.inner(alpha)
-        e = torch.as_tensor(self.edges, device=xo.device)
-        return torch.cat(
-            [
-                xi,
-                xo,
-                0.5 * (xi[e[:, 0]] + xi[e[:, 1]]),
-                0.5 * (xo[e[:, 0]] + xo[e[:, 1]]),
-                0.5 * (xi + xo),
-            ]
-        )
+        return self.layer.nodes(self.inner(alpha), self.points_t.to(alpha))
 
     def is_valid(self, alpha: torch.Tensor) -> bool:
         """False where an inner triangle flipped against its outer twin (a fold)."""

@@ -183,19 +183,16 @@ def patch_mesh(cell_type):
     return split(base, order)
 
 
-@pytest.mark.parametrize("el", ALL, ids=lambda e: e.cell_type)
-def test_patch_test_constant_strain(el):
-    """A linear displacement imposed on the boundary of a distorted mesh is reproduced inside to
-    round-off (constant strain and stress)."""
-    mesh = patch_mesh(el.cell_type)
+def patch_solution(mesh, seed=1):
+    """The linear displacement u = A x imposed on the boundary of ``mesh`` (as equivalent loads
+    f = -K_fc u_c on the free dofs): the FE displacements, the exact ones and A."""
     d = mesh.dim
-    A = torch.tensor(np.random.default_rng(1).normal(size=(d, d)) * 1e-3)
+    A = torch.tensor(np.random.default_rng(seed).normal(size=(d, d)) * 1e-3)
     u_exact = mesh.nodes @ A.T
     model = Elasticity(mesh, Isotropic(1.0, 0.3))
     x = mesh.nodes
     on_boundary = ((x < x.min(0).values + 1e-9) | (x > x.max(0).values - 1e-9)).any(1)
     model.fix(where=on_boundary)
-    # the boundary displacement as equivalent loads on the free dofs: f = -K_fc u_c
     Ke = model.element_stiffness()
     ue = u_exact.reshape(-1)[mesh.cell_dofs]
     fixed = model.fixed[mesh.cell_dofs]
@@ -204,6 +201,16 @@ def test_patch_test_constant_strain(el):
     sol = model.solve(forces=f)
     u = sol.u[0] + torch.where(model.fixed.reshape(-1, d), u_exact, 0.0)
     assert int((~on_boundary).sum()) > 0
+    return u, u_exact, A
+
+
+@pytest.mark.parametrize("el", ALL, ids=lambda e: e.cell_type)
+def test_patch_test_constant_strain(el):
+    """A linear displacement imposed on the boundary of a distorted mesh is reproduced inside to
+    round-off (constant strain and stress)."""
+    mesh = patch_mesh(el.cell_type)
+    d = mesh.dim
+    u, u_exact, A = patch_solution(mesh)
     np.testing.assert_allclose(u.numpy(), u_exact.numpy(), atol=1e-13)
     # the strain at every Gauss point is the imposed constant one
     dNdx = el.gradients(mesh.cell_coords())[0]
@@ -215,6 +222,39 @@ def test_patch_test_constant_strain(el):
         else [E[0, 0], E[1, 1], E[2, 2], 2 * E[1, 2], 2 * E[0, 2], 2 * E[0, 1]]
     )
     np.testing.assert_allclose(eps.numpy(), torch.stack(voigt).expand_as(eps).numpy(), atol=1e-13)
+
+
+CORNERS = {"tetra10": 4, "triangle6": 3, "quad8": 4}
+
+
+def curved(mesh, amount=0.15):
+    """``mesh`` with its interior mid-edge nodes moved pseudo-randomly: curved cells (the
+    corners, and every boundary node, stay)."""
+    x = mesh.nodes.clone()
+    mid = torch.ones(len(x), dtype=torch.bool)
+    mid[torch.unique(mesh.cells[:, : CORNERS[mesh.cell_type]])] = False
+    lo, hi = x.min(0).values, x.max(0).values
+    move = mid & ((x > lo + 1e-9) & (x < hi - 1e-9)).all(1)
+    g = torch.Generator().manual_seed(3)
+    x[move] += amount * (torch.rand(int(move.sum()), mesh.dim, generator=g) - 0.5)
+    return Mesh(x, mesh.cells, mesh.cell_type)
+
+
+@pytest.mark.parametrize("cell_type", ["tetra10", "triangle6", "quad8"])
+def test_patch_test_curved_quadratic_cells(cell_type):
+    """Isoparametric cells with curved edges still reproduce a linear field, if the quadrature
+    integrates ∫ ∇N_a dV = ∫ cof(J) ∇_ξN_a dξ exactly: degree 3 for the T10 (degree 2, enough
+    for straight edges, leaves ~1e-4 of the displacement), degree 2 for the T6, 2×2 for the Q8."""
+    straight = patch_mesh(cell_type)
+    mesh = curved(straight)
+    assert float((mesh.nodes - straight.nodes).abs().max()) > 0.03  # mid nodes off their edges
+    u, u_exact, _ = patch_solution(mesh)
+    scale = float(u_exact.abs().max())
+    assert float((u - u_exact).abs().max()) < 1e-10 * scale
+    if cell_type == "tetra10":  # the rule of straight-edged cells is not enough here
+        mesh.element.stiffness_degree = 2
+        u, u_exact, _ = patch_solution(mesh)
+        assert float((u - u_exact).abs().max()) > 1e-6 * scale
 
 
 def one_cell(el, amount=0.1, seed=0):

@@ -60,7 +60,11 @@ class Tetra10(Element):
         (1, 2, 3, 5, 9, 8),
         (0, 3, 2, 7, 9, 6),
     )
-    stiffness_degree = 2  # linear B on affine cells
+    # Degree 2 integrates the linear B of straight-edged cells exactly, but a curved cell (mid
+    # nodes off their edges) fails the patch test with it (~1e-4): the constant-stress nodal
+    # forces need ∫ ∇N_a dV = ∫ cof(J) ∇_ξN_a dξ, a cubic (quadratic cofactors of the linear J
+    # times the linear ∇_ξN), hence degree 3 (Stroud's 8 positive-weight points).
+    stiffness_degree = 3
     mass_degree = 4
 
     def shape(self, xi):

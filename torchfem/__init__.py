@@ -4,7 +4,17 @@ The physics layer of the toolkit: meshes, elements, materials, sparse assembly, 
 solves and eigen-solves, and the quantities designs are built from.
 """
 
-from . import elements, filters, interpolation, linalg, materials, mesh_tools, optim, quantities
+from . import (
+    elements,
+    filters,
+    interpolation,
+    linalg,
+    materials,
+    mesh_tools,
+    optim,
+    quantities,
+    recovery,
+)
 from .assembly import Assembler
 from .elasticity import Elasticity, Solution
 from .errors import ConvergenceError, TorchFEMError, UnderConstrainedError
@@ -60,6 +70,7 @@ __all__ = [
     "mesh_tools",
     "p_norm",
     "quantities",
+    "recovery",
     "surface_mass_properties",
     "von_mises",
 ]

@@ -5,7 +5,7 @@ coordinates.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, replace
+from dataclasses import replace
 from functools import cached_property
 
 import torch
@@ -19,6 +19,9 @@ from .linalg.autograd import once_differentiable
 from .linalg.backends import check_backend, default_backend
 from .materials import Isotropic, Material
 from .mesh import Grid, Mesh
+from .solution import Solution
+
+__all__ = ["Elasticity", "Solution"]
 
 _MG_KEYS = ("precision", "coarse_size", "degree", "cycle")
 CELL_MATRIX_CACHE_BYTES = 512 * 2**20  # per-cell matrices of a Mesh are kept up to this size
@@ -31,7 +34,9 @@ class Elasticity(BoundaryConditions):
     ----------
     mesh : a :class:`~torchfem.Mesh` or :class:`~torchfem.Grid`.
     material : a :class:`~torchfem.materials.Material` (default isotropic E=1, ν=0.3).
-    thickness : out-of-plane thickness for 2D meshes.
+    thickness : out-of-plane thickness of 2D meshes (default 1): a float, a 0-dim tensor or one
+        per cell (n_cells,); it scales the stiffness and the traction and pressure loads. A 3D
+        mesh has none (refused).
     plane : ``"stress"`` or ``"strain"`` for 2D meshes.
     backend : solver backend name or ``"auto"`` (see :func:`torchfem.linalg.available_backends`).
 
@@ -52,13 +57,18 @@ class Elasticity(BoundaryConditions):
         mesh: Mesh,
         material: Material | None = None,
         *,
-        thickness=1.0,
+        thickness=None,
         plane: str = "stress",
         backend: str = "auto",
     ):
+        if thickness is not None and mesh.dim == 3:
+            raise TorchFEMError(
+                "thickness applies to 2D meshes only: a 3D mesh has its own extent (it would "
+                "scale the stiffness but not the loads); drop thickness= or scale the mesh"
+            )
         self.mesh = mesh
         self.material = material if material is not None else Isotropic()
-        self.thickness = thickness
+        self.thickness = 1.0 if thickness is None else thickness
         self.plane = plane
         self.backend = backend
         #: options for iterative backends (``rtol``, ``max_iter``; multigrid also ``precision``,
@@ -69,6 +79,8 @@ class Elasticity(BoundaryConditions):
         self.scale_map = "auto"
         self.fixed = torch.zeros(mesh.n_dofs, dtype=torch.bool, device=mesh.device)
         self._forces: dict[int, torch.Tensor] = {}
+        self._surface_loads: list = []  # (kind, faces, value, case), see add_traction
+        self._prescribed: list = []  # (dofs, values), see fix
 
     # ------------------------------------------------------------------ stiffness
     @cached_property
@@ -149,7 +161,8 @@ class Elasticity(BoundaryConditions):
         ----------
         scale, C, nodes : design parameters, see :meth:`element_stiffness`.
         forces : optional (n_dofs,) or (n_cases, n_dofs) loads replacing the model's (may carry
-            gradients, e.g. self-weight).
+            gradients, e.g. self-weight). Without it, the model's nodal forces plus its
+            tractions and pressures integrated on ``nodes`` (follower loads).
         backend : overrides the model's backend for this call.
 
         Returns
@@ -162,9 +175,17 @@ class Elasticity(BoundaryConditions):
         On a :class:`~torchfem.Grid` with one material and no ``C``/``nodes``, the ``multigrid``
         backend (chosen by ``"auto"`` for large 3D grids) runs matrix-free: no sparse matrix is
         assembled, and the gradient with respect to ``scale`` is −λ_eᵀ K0 u_e per cell.
+
+        Prescribed displacements u_d (:meth:`fix` with ``value``) move to the right-hand side,
+        K_ff u_f = F_f − K_fd u_d, on every backend; u holds u_d on the fixed dofs.
         """
-        F = self.forces if forces is None else torch.as_tensor(forces, dtype=self.mesh.dtype)
+        if forces is None:
+            F = self.load_vector(nodes)
+        else:
+            F = torch.as_tensor(forces, dtype=self.mesh.dtype, device=self.mesh.device)
         F = F.reshape(-1, self.mesh.n_dofs)
+        ud = self.prescribed_displacements()
+        b_full = F if ud is None else F - self._prescribed_forces(ud, scale, C, nodes)
         requested = name = backend or self.backend
         if self._shared_matrix(C, nodes):
             if name == "auto":
@@ -176,7 +197,7 @@ class Elasticity(BoundaryConditions):
                     structured=True,
                 )
             if name == "multigrid":
-                return self._solve_matrix_free(scale, F, requested)
+                return self._solve_matrix_free(scale, F, b_full, ud, requested)
         asm = self.assembler
         Ke = None
         if scale is not None and self._shared_matrix(C, nodes):
@@ -186,20 +207,50 @@ class Elasticity(BoundaryConditions):
         else:
             Ke = self.element_stiffness(scale, C=C, nodes=nodes)
             values = asm.values(Ke)
-        b = asm.reduce(F).T.contiguous()  # (n_free, n_cases)
+        b = asm.reduce(b_full).T.contiguous()  # (n_free, n_cases)
         context = self._solver_context(scale, C, nodes, Ke)
         x, diagnostics = solve_ex(asm.pattern, values, b, name, **context)
         diagnostics = replace(diagnostics, requested=requested)
-        u = asm.expand(x.T.contiguous())
+        u = asm.expand(x.T.contiguous(), fill=ud)
         return self._solution(u, F, scale, C, nodes, diagnostics)
+
+    def _prescribed_forces(self, ud, scale, C, nodes) -> torch.Tensor:
+        """K u_d (n_dofs,) from the cells that touch a prescribed dof, differentiable in u_d,
+        ``scale``, ``C`` and ``nodes``; its free rows are K_fd u_d."""
+        dofs = torch.cat([d for d, _ in self._prescribed])
+        mask = torch.zeros(self.mesh.n_dofs, dtype=torch.bool, device=self.mesh.device)
+        mask[dofs] = True
+        cells = torch.nonzero(mask[self.mesh.cell_dofs].any(1)).reshape(-1)
+        return self.apply_stiffness(ud, scale, C=C, nodes=nodes, cells=cells)
+
+    def apply_stiffness(self, u, scale=None, *, C=None, nodes=None, cells=None) -> torch.Tensor:
+        """K u for displacements ``u`` (..., n_dofs) without assembling K, (..., n_dofs).
+
+        ``scale``, ``C``, ``nodes`` as in :meth:`element_stiffness`; ``cells`` (long) limits
+        the sum to those cells. Differentiable in all of them.
+        """
+        cell_dofs = self.mesh.cell_dofs if cells is None else self.mesh.cell_dofs[cells]
+        ue = u[..., cell_dofs]  # (..., m, kd)
+        if self._shared_matrix(C, nodes):
+            fe = ue @ self._reference_stiffness[0]  # symmetric K0
+            if scale is not None:
+                s = self._check_scale(scale)
+                fe = fe * (s if cells is None else s[cells])[:, None]
+        else:
+            Ke = self.element_stiffness(scale, C=C, nodes=nodes)
+            Ke = Ke if cells is None else Ke[cells]
+            fe = torch.einsum("cij,...cj->...ci", Ke, ue)
+        out = u.new_zeros(*u.shape[:-1], self.mesh.n_dofs)
+        return out.index_add(-1, cell_dofs.reshape(-1), fe.reshape(*u.shape[:-1], -1))
 
     def _solution(self, u, F, scale, C, nodes, diagnostics) -> Solution:
         n = self.mesh.n_nodes
         u, F = u.reshape(-1, n, self.dim), F.reshape(-1, n, self.dim)
         return Solution(u, F, self, scale, C, nodes, diagnostics)
 
-    def _solve_matrix_free(self, scale, F, requested: str = "multigrid") -> Solution:
-        """Grid fast path: multigrid-preconditioned CG on the shared element matrix."""
+    def _solve_matrix_free(self, scale, F, b_full, ud, requested="multigrid") -> Solution:
+        """Grid fast path: multigrid-preconditioned CG on the shared element matrix; ``b_full``
+        is F − K u_d, ``ud`` the prescribed displacements (or None)."""
         check_backend("multigrid")
         self.check_constraints_once()
         n_cells = self.mesh.n_cells
@@ -209,11 +260,12 @@ class Elasticity(BoundaryConditions):
             else self._check_scale(scale)
         )
         free = (~self.fixed).to(F.dtype)
-        b = (F * free).T.contiguous()  # (n_dofs, n_cases), zero on fixed dofs
+        b = (b_full * free).T.contiguous()  # (n_dofs, n_cases), zero on fixed dofs
         Ke0 = self._reference_stiffness[0]
         x, diagnostics = _GridSolve.apply(s, b, Ke0, self, dict(self.solver_options))
         diagnostics = replace(diagnostics, requested=requested)
-        return self._solution(x.T, F, scale, None, None, diagnostics)
+        u = x.T if ud is None else x.T + ud  # x is zero on the fixed dofs
+        return self._solution(u, F, scale, None, None, diagnostics)
 
     def grid_multigrid(self, scale=None, cell_matrices=None, **options):
         """The :class:`~torchfem.linalg.multigrid.GridMultigrid` hierarchy of this Grid model
@@ -338,86 +390,3 @@ class _GridSolve(torch.autograd.Function):
         if ctx.needs_input_grad[1]:
             grad_b = lam
         return grad_s, grad_b, None, None, None
-
-
-@dataclass(frozen=True)
-class Solution:
-    """Displacements ``u`` (n_cases, n_nodes, dim) under loads ``f`` (same shape), with the
-    design parameters they were computed for. Quantities are differentiable in those parameters.
-
-    ``diagnostics`` (:class:`~torchfem.linalg.SolverDiagnostics`) says how the solve went: the
-    backend that ran (what ``"auto"`` chose), and for iterative backends the CG iterations and
-    the final relative residual ‖f − K u‖ / ‖f‖ on the free dofs.
-
-    Example
-    -------
-    >>> import torch
-    >>> from torchfem import Elasticity, Grid
-    >>> model = Elasticity(Grid((4, 2))).fix(box=([0, 0], [0, 2]))
-    >>> sol = model.add_force(box=([4, 0], [4, 0]), force=[0, -1]).solve(torch.ones(8))
-    >>> sol.diagnostics.requested, sol.diagnostics.backend in ("pardiso", "splu")
-    ('auto', True)
-    >>> sol.diagnostics.iterations is None  # a direct solve
-    True
-    """
-
-    u: torch.Tensor
-    f: torch.Tensor
-    model: Elasticity
-    scale: torch.Tensor | None = None
-    C: torch.Tensor | None = None
-    nodes: torch.Tensor | None = None
-    diagnostics: SolverDiagnostics | None = None
-
-    def compliance(self) -> torch.Tensor:
-        """fᵀu: a scalar for one load case, (n_cases,) otherwise."""
-        c = (self.f * self.u).sum(dim=(1, 2))
-        return c[0] if len(c) == 1 else c
-
-    def cell_displacements(self) -> torch.Tensor:
-        """Displacements per cell's dofs (n_cases, n_cells, kd)."""
-        return self.u.reshape(len(self.u), -1)[:, self.model.mesh.cell_dofs]
-
-    def strain_energy(self) -> torch.Tensor:
-        """Strain energy ½ u_eᵀ K_e u_e per cell, (n_cases, n_cells)."""
-        ue = self.cell_displacements()
-        Ke = self.model.element_stiffness(self.scale, C=self.C, nodes=self.nodes)
-        return 0.5 * torch.einsum("lci,cij,lcj->lc", ue, Ke, ue)
-
-    def strain(self, at: str = "centroid") -> torch.Tensor:
-        """Voigt strains (n_cases, n_cells, n_points, nv) at ``"centroid"`` or ``"gauss"``
-        points (engineering shear)."""
-        mesh = self.model.mesh
-        el = mesh.element
-        pts = el.centroid if at == "centroid" else el.rule(el.stiffness_degree)[0]
-        if at not in ("centroid", "gauss"):
-            raise TorchFEMError(f"at must be 'centroid' or 'gauss', got {at!r}")
-        dNdx, _, _ = el.gradients(mesh.cell_coords(self.nodes), points=pts)
-        B = el.strain_displacement(dNdx)  # (c, q, nv, kd)
-        return torch.einsum("cqvi,lci->lcqv", B, self.cell_displacements())
-
-    def stress(self, at: str = "centroid", *, solid: bool = False) -> torch.Tensor:
-        """Voigt stresses (n_cases, n_cells, n_points, nv) at ``"centroid"``/``"gauss"`` points,
-        or (n_cases, n_nodes, nv) averaged over the cells around each node for ``"nodes"``.
-
-        By default ``scale`` multiplies the stress of each cell, as it does its stiffness: the
-        stress the (porous, SIMP) cell carries, in equilibrium with the loads. ``solid=True``
-        gives the stress of the solid material at the same strain, σ = C ε without the scale
-        (the stress a failure criterion of the base material reads in a density design, e.g.
-        Duysinx & Bendsøe 1998); it equals the default divided by ``scale``.
-        """
-        if at == "nodes":
-            cells = self.stress("centroid", solid=solid)[:, :, 0]
-            return quantities.average_to_nodes(self.model.mesh, cells)
-        eps = self.strain(at)
-        C = self.model.voigt(self.C)
-        C = C.expand(self.model.mesh.n_cells, -1, -1) if C.shape[0] == 1 else C
-        sig = torch.einsum("cvw,lcqw->lcqv", C, eps)
-        if self.scale is not None and not solid:
-            sig = sig * self.scale[None, :, None, None]
-        return sig
-
-    def von_mises(self, at: str = "centroid", *, solid: bool = False) -> torch.Tensor:
-        """Von Mises stress at the same points as :meth:`stress` (last axis dropped);
-        ``solid=True``: of the solid material's stress (see :meth:`stress`)."""
-        return quantities.von_mises(self.stress(at, solid=solid), plane=self.model.plane)

@@ -10,6 +10,7 @@ from __future__ import annotations
 import torch
 
 from .elasticity import Elasticity
+from .errors import TorchFEMError
 from .materials import Isotropic
 from .mesh import Grid, Mesh
 
@@ -89,6 +90,65 @@ def cantilever(shape=(80, 8, 8), backend: str = "auto") -> dict:
     value = -float(u[tip, 1].mean())
     ref = timoshenko_tip_deflection(1.0, L, E, nu, 1.0, 1.0)
     return {"cantilever_tip_uy": _entry(value, ref, mesh="x".join(map(str, shape)) + " H8")}
+
+
+def le1_mesh(n_angle: int, n_radial: int, cell_type: str = "quad") -> Mesh:
+    """The NAFEMS LE1 quarter elliptic membrane between the ellipses x²/2² + y² = 1 (inner) and
+    x²/3.25² + y²/2.75² = 1 (outer), x, y ≥ 0, as a structured mesh of n_angle × n_radial
+    quadrilaterals (or two triangles each for ``"triangle"``/``"triangle6"``).
+
+    A unit-square grid (s, r) maps to x = ((1 − r) (2, 1) + r (3.25, 2.75)) ⊙ (cos t, sin t)
+    with t = (1 − s) π/2: straight radial lines between points of equal parameter t on the two
+    ellipses. Every node, mid-edge nodes of quadratic cells included, lies on the mapped
+    position, so the curved edges of ``"quad8"``/``"triangle6"`` cells follow the ellipses.
+    Point D = (2, 0) is the node at s = 1, r = 0.
+    """
+    from .mesh_tools import quad_to_triangle, to_quadratic
+
+    grid = Grid((n_angle, n_radial), cell_size=(1.0 / n_angle, 1.0 / n_radial))
+    builders = {
+        "quad": lambda g: g,
+        "quad8": to_quadratic,
+        "triangle": lambda g: quad_to_triangle(g, order=1),
+        "triangle6": lambda g: quad_to_triangle(g, order=2),
+    }
+    if cell_type not in builders:
+        raise TorchFEMError(f"cell_type must be one of {sorted(builders)}, got {cell_type!r}")
+    square = builders[cell_type](Mesh(grid.nodes, grid.cells, "quad", validate=False))
+    s, r = square.nodes[:, 0], square.nodes[:, 1]
+    t = (1 - s) * torch.pi / 2
+    a, b = 2 + 1.25 * r, 1 + 1.75 * r
+    x = torch.stack([a * torch.cos(t), b * torch.sin(t)], dim=1)
+    x[s == 1, 1] = 0.0  # exactly on the symmetry lines
+    x[s == 0, 0] = 0.0
+    return Mesh(x, square.cells, square.cell_type)
+
+
+# NAFEMS LE1 (Davies, Fenner & Lewis, NAFEMS benchmark tests for linear elastic analysis,
+# 1990): the tangential stress σ_yy at D = (2, 0).
+LE1_REFERENCE = 92.7
+
+
+def le1(n_angle=24, n_radial=16, cell_type="quad", methods=("average", "extrapolate", "spr")):
+    """NAFEMS LE1 elliptic membrane: plane stress, E = 210 000 MPa, ν = 0.3, thickness 0.1 mm,
+    a uniform outward pressure of 10 MPa on the outer ellipse, u_x = 0 on x = 0 and u_y = 0 on
+    y = 0. Reports σ_yy (MPa) at D = (2, 0) for each nodal stress ``method`` against 92.7."""
+    mesh = le1_mesh(n_angle, n_radial, cell_type)
+    model = Elasticity(mesh, Isotropic(E=210e3, nu=0.3), thickness=0.1, plane="stress")
+    model.fix(where=lambda x: x[:, 0] < 1e-9, dofs="x")
+    model.fix(where=lambda x: x[:, 1] < 1e-9, dofs="y")
+    x = mesh.nodes
+    outer = mesh.select_faces(lambda x: (x[:, 0] / 3.25) ** 2 + (x[:, 1] / 2.75) ** 2 > 1 - 1e-9)
+    model.add_pressure(outer, -10.0)  # negative: pulls the edge outward
+    sol = model.solve()
+    d = int(torch.argmin((x - torch.tensor([2.0, 0.0], dtype=x.dtype)).norm(dim=1)))
+    label = f"{n_angle}x{n_radial} {cell_type}"
+    return {
+        f"le1_syy_D_{method}": _entry(
+            float(sol.stress("nodes", method=method)[0, d, 1]), LE1_REFERENCE, mesh=label
+        )
+        for method in methods
+    }
 
 
 def run_all() -> dict:

@@ -21,6 +21,9 @@ def register(cls: type[Element]) -> type[Element]:
     return cls
 
 
+#: the cell type of a quadratic cell type's corners (the same reference cell)
+CORNER_TYPES = {"quad8": "quad", "triangle6": "triangle", "tetra10": "tetra", "wedge15": "wedge"}
+
 for _cls in (Line2, Line3, Quad4, Quad8, Tri3, Tri6, Hexa8, Tetra4, Tetra10, Wedge6, Wedge15):
     register(_cls)
 
@@ -51,6 +54,7 @@ def cell_type_for(dim: int, nodes_per_cell: int) -> str:
 
 
 __all__ = [
+    "CORNER_TYPES",
     "Element",
     "Hexa8",
     "Line2",

@@ -164,6 +164,31 @@ class Element:
         t = traction.to(coords).expand(len(coords), coords.shape[-1])
         return torch.einsum("qa,fq,fi->fai", N, dA, t)
 
+    def face_pressure_load(self, coords: torch.Tensor, pressure: torch.Tensor) -> torch.Tensor:
+        """Consistent nodal forces −∫ N_a p n dA of a pressure on faces of this (surface)
+        element, n the outward normal.
+
+        ``coords`` (n_faces, n_nodes, space_dim) with space_dim = dim + 1, faces oriented as
+        :attr:`Element.faces` (counter-clockwise edges in 2D, right-hand normals in 3D);
+        ``pressure`` a scalar or (n_faces,), force per unit area (per unit length on 2D edges),
+        positive pushing on the face. Returns (n_faces, n_nodes, space_dim).
+
+        The area-weighted normal n dA is (∂x/∂ξ)⊥ dξ on edges and ∂x/∂ξ × ∂x/∂η dξ dη on faces:
+        a polynomial without square root, so the rule of :attr:`mass_degree` integrates it
+        exactly on straight and curved linear and quadratic simplex faces.
+        """
+        pts, wts = self.rule(self.mass_degree)
+        N = torch.as_tensor(self.shape(pts), dtype=coords.dtype, device=coords.device)
+        dN = torch.as_tensor(self.shape_grad(pts), dtype=coords.dtype, device=coords.device)
+        w = torch.as_tensor(wts, dtype=coords.dtype, device=coords.device)
+        J = torch.einsum("qad,cai->cqid", dN, coords)  # (f, q, space, ref)
+        if coords.shape[-1] == 2:
+            normal = torch.stack([J[..., 1, 0], -J[..., 0, 0]], dim=-1)
+        else:
+            normal = torch.linalg.cross(J[..., 0], J[..., 1], dim=-1)
+        p = pressure.to(coords).reshape(-1, 1, 1).expand(len(coords), 1, 1)
+        return -torch.einsum("qa,fqi,q->fai", N, normal * p, w)
+
     def volume(self, coords: torch.Tensor) -> torch.Tensor:
         """Cell volumes (areas in 2D), shape (n_cells,)."""
         _, dV, _ = self.gradients(coords, degree=self.mass_degree)

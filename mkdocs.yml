@@ -37,6 +37,7 @@ nav:
       - Writing a design method: guide/new-method.md
   - Physics:
       - Elements and meshes: elements.md
+      - Stresses and loads: stresses.md
       - Modal analysis: modal.md
       - Topology optimization toolkit: topopt.md
   - Designs:

@@ -3,6 +3,8 @@ distorted and curved meshes of every element type), the NAFEMS LE1 benchmark (σ
 against 92.7 MPa), gradients, and the Solution API."""
 
 import doctest
+import re
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -185,6 +187,29 @@ def test_le1_recovered_stress_converges_towards_the_reference():
         assert all(a < b < LE1_REFERENCE + 0.1 for a, b in zip(values, values[1:], strict=False))
     extrapolated = [abs(row[1][0] - LE1_REFERENCE) for row in q4]
     assert extrapolated[-1] < extrapolated[0] / 6
+
+
+def test_the_docs_page_prints_this_table_and_its_examples_run():
+    """docs/stresses.md: its LE1 rows are the measured values above, its code blocks run (the
+    σ_yy at D and the bar's reaction they quote included)."""
+    page = (Path(__file__).resolve().parents[2] / "docs" / "stresses.md").read_text()
+    names = {"Q4": "quad", "Q8": "quad8", "T6": "triangle6", "T3": "triangle"}
+    value = r" \| ([\d.]+)"
+    row = r"^\| (\d+) × (\d+) (Q4|Q8|T6|T3) \| (\d+)" + 3 * value + r" \|$"
+    rows = re.findall(row, page, flags=re.M)
+    assert len(rows) == 12
+    for n, k, kind, cells, *values in rows:
+        assert int(cells) == int(n) * int(k) * (2 if kind in ("T3", "T6") else 1)
+        key = (int(n), int(k), names[kind])
+        if key in LE1_BOUNDS:
+            assert [float(v) for v in values] == [m for m, _ in LE1_BOUNDS[key]]
+    blocks = re.findall(r"```python\n(.*?)```", page, flags=re.S)
+    assert len(blocks) == 2
+    env = {}
+    exec(blocks[0], env)
+    assert float(env["syy_d"]) == pytest.approx(93.91, abs=0.005)
+    exec(blocks[1], env)
+    assert float(env["force"]) == pytest.approx(0.25, rel=1e-10)
 
 
 # ---------------------------------------------------------------------------- Solution API

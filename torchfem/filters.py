@@ -11,7 +11,12 @@
 
 ``H`` holds the cone weights ``H_ij = max(0, r_min − |c_i − c_j|)`` between cell centres (in model
 units) and ``Hs_i = Σ_j H_ij``: cells near the boundary are normalized by their own (smaller)
-weight sum, exactly as top88/top3d do. ``H`` is symmetric, so each filter's transpose is
+weight sum, exactly as top88/top3d do. ``exponent = q`` raises the weights to
+``r_min (1 − |c_i − c_j| / r_min)^q`` (the polynomial filter of PolyTop/PolyStress, Talischi et
+al. 2012; q = 1 is the cone). ``domain`` (a Grid only) restricts the filter to a design domain
+of any shape within the grid: cells outside it take no part (their weights are zero), so cells
+along the domain's edges are normalized by the weights inside it, as on a mesh of the domain
+alone. ``H`` is symmetric, so each filter's transpose is
 ``Hᵀ = H``. The cells are those of
 
 * a :class:`~torchfem.Grid`: ``H`` is applied as a zero-padded convolution with the stencil of
@@ -36,6 +41,10 @@ import torch
 from .errors import TorchFEMError
 from .linalg.autograd import once_differentiable
 from .mesh import Grid, Mesh
+
+#: stencils larger than this (cells) are applied by FFT: a direct convolution costs its size per
+#: cell, an FFT a few log terms (a 29 × 29 stencil on 280 × 280 cells: 0.8 s direct, ms by FFT)
+FFT_KERNEL_SIZE = 125
 
 __all__ = [
     "DensityFilter",
@@ -204,8 +213,22 @@ class _Filter(torch.nn.Module):
     """The weights ``H`` and their row sums ``Hs`` as buffers: on a Grid the convolution stencil
     ``kernel``, otherwise ``H`` in CSR form (``crow``, ``cols``, ``weights``)."""
 
-    def __init__(self, grid, r_min: float | None = None, *, weights: torch.Tensor | None = None):
+    def __init__(
+        self,
+        grid,
+        r_min: float | None = None,
+        *,
+        weights: torch.Tensor | None = None,
+        exponent: float = 1.0,
+        domain: torch.Tensor | None = None,
+    ):
         super().__init__()
+        if not (isinstance(exponent, int | float) and 0 < exponent <= 100):
+            raise TorchFEMError(f"exponent must be a number in (0, 100], got {exponent!r}")
+        self.exponent = float(exponent)
+        self.register_buffer("domain", None)
+        if domain is not None and not isinstance(grid, Grid):
+            raise TorchFEMError("a filter domain needs a Grid (a Mesh is its own domain)")
         if weights is not None:
             H = _check_weights(weights)
             self.grid, self.r_min = None, None
@@ -213,14 +236,29 @@ class _Filter(torch.nn.Module):
             _check_radius(r_min)
             self.grid, self.r_min = grid, float(r_min)
             self.pad = tuple(_reach(grid, r_min))
-            self.register_buffer("kernel", cone_kernel(grid, r_min)[None, None])
+            kernel = cone_kernel(grid, r_min)
+            if self.exponent != 1:
+                kernel = r_min * (kernel / r_min) ** self.exponent
+            self.register_buffer("kernel", kernel[None, None])
             ones = torch.ones(grid.n_cells, dtype=grid.dtype, device=grid.device)
-            self.register_buffer("Hs", self._weigh(ones))
+            if domain is not None:
+                mask = torch.as_tensor(domain, device=grid.device).reshape(-1)
+                if mask.shape != (grid.n_cells,) or mask.dtype != torch.bool or not mask.any():
+                    raise TorchFEMError(
+                        f"domain must be a ({grid.n_cells},) bool tensor with a True cell"
+                    )
+                self.register_buffer("domain", mask)
+            Hs = self._weigh(ones)
+            self.register_buffer("Hs", Hs if domain is None else torch.where(mask, Hs, 1.0))
             return
         else:
             _check_radius(r_min)
             self.grid, self.r_min = None, float(r_min)
             H = cone_weights(_centres(grid), r_min)[0]
+            if self.exponent != 1:
+                H = torch.sparse_coo_tensor(
+                    H.indices(), r_min * (H.values() / r_min) ** self.exponent, H.shape
+                ).coalesce()
         with warnings.catch_warnings():  # torch flags sparse CSR as beta
             warnings.simplefilter("ignore", UserWarning)
             csr = H.to_sparse_csr()
@@ -241,11 +279,18 @@ class _Filter(torch.nn.Module):
         return self.Hs.shape[0]
 
     def _weigh(self, v: torch.Tensor) -> torch.Tensor:
-        """``H v`` for (n_cells,) ``v`` (differentiable)."""
+        """``H v`` for (n_cells,) ``v`` (differentiable); with a ``domain`` mask m it is
+        ``m ⊙ H (m ⊙ v)``, still symmetric."""
         if self.grid is not None:
-            conv = torch.nn.functional.conv2d if self.grid.dim == 2 else torch.nn.functional.conv3d
-            out = conv(v.reshape(1, 1, *self.grid.shape), self.kernel.to(v), padding=self.pad)
-            return out.reshape(-1)
+            m = self.domain
+            v = v if m is None else v * m
+            if self.kernel.numel() > FFT_KERNEL_SIZE:
+                out = self._fft_convolution(v)
+            else:
+                F = torch.nn.functional
+                conv = F.conv2d if self.grid.dim == 2 else F.conv3d
+                out = conv(v.reshape(1, 1, *self.grid.shape), self.kernel.to(v), padding=self.pad)
+            return out.reshape(-1) if m is None else out.reshape(-1) * m
         n = self.n_cells
         with warnings.catch_warnings():
             warnings.simplefilter("ignore", UserWarning)
@@ -254,9 +299,24 @@ class _Filter(torch.nn.Module):
             )
             return torch.mv(H, v)  # CSR mat-vec: deterministic, differentiable in v
 
+    def _fft_convolution(self, v: torch.Tensor) -> torch.Tensor:
+        """The stencil's zero-padded convolution by FFT (the stencil is symmetric, so
+        convolution and correlation agree); the transformed stencil is kept per dtype and
+        device."""
+        shape = self.grid.shape
+        size = [n + 2 * r for n, r in zip(shape, self.pad, strict=True)]  # no wrap-around
+        key = (v.dtype, v.device)
+        cache = self.__dict__.setdefault("_kernel_fft", {})
+        if key not in cache:
+            cache.clear()
+            cache[key] = torch.fft.rfftn(self.kernel[0, 0].to(v), s=size)
+        full = torch.fft.irfftn(torch.fft.rfftn(v.reshape(shape), s=size) * cache[key], s=size)
+        return full[tuple(slice(r, r + n) for r, n in zip(self.pad, shape, strict=True))]
+
     def extra_repr(self) -> str:
+        q = "" if self.exponent == 1 else f", exponent={self.exponent}"
         if self.grid is not None:
-            return f"shape={self.grid.shape}, r_min={self.r_min}"
+            return f"shape={self.grid.shape}, r_min={self.r_min}{q}"
         radius = "" if self.r_min is None else f", r_min={self.r_min}"
         return f"n_cells={self.n_cells}, nnz={len(self.weights)}{radius}"
 
@@ -293,6 +353,9 @@ class DensityFilter(_Filter):
     grid : the design :class:`~torchfem.Grid` (stencil), any :class:`~torchfem.Mesh` or an
         (n, dim) tensor of cell centres (sparse weights); ``r_min`` in model units.
         :meth:`from_weights` takes a given weight matrix instead.
+    exponent : q of the weights ``r_min (1 − d / r_min)^q`` (1: the cone).
+    domain : (n_cells,) bool, a Grid's cells that form the design domain (None: all); the
+        filtered value of a cell outside it is 0.
 
     Examples
     --------
@@ -306,7 +369,12 @@ class DensityFilter(_Filter):
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         """Filtered densities, same shape as ``x`` ((n_cells,) or ``grid.shape``)."""
-        y = _Smooth.apply(_flat(x, self.n_cells), self._weigh, self.Hs)
+        xf = _flat(x, self.n_cells)
+        y = _Smooth.apply(xf, self._weigh, self.Hs)
+        if self.grid is not None and self.kernel.numel() > FFT_KERNEL_SIZE:
+            # the FFT's round-off may leave -1e-17 where the weights sum zeros: densities
+            # stay non-negative (x^p of a negative number is NaN)
+            y = torch.where(y < 0, y.detach().clamp(min=0), y) if bool((xf >= 0).all()) else y
         return y.reshape(x.shape)
 
 
@@ -325,8 +393,8 @@ class SensitivityFilter(_Filter):
     eps : lower bound on x in the division (top88: 1e-3).
     """
 
-    def __init__(self, grid, r_min: float | None = None, eps: float = 1e-3, *, weights=None):
-        super().__init__(grid, r_min, weights=weights)
+    def __init__(self, grid, r_min: float | None = None, eps: float = 1e-3, **options):
+        super().__init__(grid, r_min, **options)
         if not (math.isfinite(eps) and eps > 0):
             raise TorchFEMError(f"eps must be a positive number, got {eps!r}")
         self.eps = float(eps)

@@ -51,6 +51,7 @@ def test_optim_exports_what_users_call():
         "torchfem.optim.oc",
         "torchfem.optim.subspace",
         "torchfem.quantities",
+        "torchfem.stress",
     ],
 )
 def test_docstring_examples(module):

@@ -4,7 +4,9 @@ callback and checkpoints.
 
 The model's re-centring shift (the soft clamp's origin, moved at every subspace restart) is part
 of the state: a checkpoint holds it beside the optimizer's state, so a resumed run continues
-from exactly the same parameterization.
+from exactly the same parameterization. A method whose property function keeps its own state
+(the strength design's lightest valid design so far) passes it as ``extra``, an object with
+``state_dict()``/``load_state_dict()``, saved and restored beside them.
 """
 
 from __future__ import annotations
@@ -14,20 +16,28 @@ import sys
 from tqdm.auto import tqdm
 
 
-def restore(saved: dict | None, opt, model) -> None:
-    """Put a checkpoint's optimizer state and the model's shift back (nothing without one)."""
+def restore(saved: dict | None, opt, model, extra=None) -> None:
+    """Put a checkpoint's optimizer state, the model's shift and ``extra``'s state back (nothing
+    without one)."""
     if saved is not None:
         model.shift = saved["shift"]
         opt.load_state_dict(saved["optimizer"])
+        if extra is not None:
+            extra.load_state_dict(saved["extra"])
 
 
-def run_minimizer(opt, model, ckpt, *, progress: bool, label: str, callback=None) -> None:
+def run_minimizer(
+    opt, model, ckpt, *, progress: bool, label: str, callback=None, extra=None
+) -> None:
     """Step ``opt`` until it finishes: after each outer iteration the bar moves, ``callback
     (iteration, x, info)`` runs (``info``: ``objective``, ``properties``, ``evaluations``) and
     ``ckpt`` saves when due (and on SIGINT/SIGTERM)."""
 
     def snapshot():
-        return {"optimizer": opt.state_dict(), "shift": model.shift.clone()}
+        state = {"optimizer": opt.state_dict(), "shift": model.shift.clone()}
+        if extra is not None:
+            state["extra"] = extra.state_dict()
+        return state
 
     bar = tqdm(initial=opt.iteration, disable=not progress, file=sys.stderr, desc=label,
                unit="it", leave=False)  # fmt: skip

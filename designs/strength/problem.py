@@ -84,7 +84,7 @@ class Problem(Config):
     density: PositiveFloat = 1300.0
     yield_stress: PositiveFloat = 55e6
     epsilon: Annotated[float, Field(ge=0, lt=1)] = 0.05
-    force: Vector = dataclasses.field(default_factory=lambda: [0.0, 0.0, -100.0])
+    force: Vector = dataclasses.field(default_factory=lambda: [0.0, 0.0, -600.0])
     load_point: Vector | None = None
     load_radius: PositiveFloat | None = None
     load_box: Box | None = None

@@ -78,6 +78,11 @@ class StrengthResult:
         if self.uniform_mass is None:
             return "valid; no uniform wall is valid for this load"
         saving = 1 - self.mass / self.uniform_mass
+        if saving <= 0:
+            return (
+                f"valid, but not lighter than the thinnest valid uniform wall "
+                f"({self.uniform_wall:.4g} model units; {-100 * saving:.2g} % heavier)"
+            )
         return (
             f"valid, {100 * saving:.1f} % lighter than the thinnest valid uniform wall "
             f"({self.uniform_wall:.4g} model units)"

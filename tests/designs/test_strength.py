@@ -151,3 +151,25 @@ def test_clear_errors(tmp_path, capsys, argv, message):
     err = usage_error(capsys, ["run", "strength", *argv, "--out", str(tmp_path / "x")])
     assert message in err and "Traceback" not in err and len(err.strip().splitlines()) == 1
     assert not (tmp_path / "x" / "result.json").exists()
+
+
+def test_resume_after_sigint_ends_where_the_uninterrupted_run_ends(tmp_path):
+    """Stopped by SIGINT after outer iteration 2 and resumed, a run ends bit for bit where the
+    uninterrupted one ends (the lightest valid design so far is part of the checkpoint)."""
+    import os
+    import signal
+
+    p, s = _small(), Settings(progress=False, max_evals=12, max_outer=3)
+    whole = run(p, s, out=tmp_path / "a").summary()
+
+    def stop(iteration, alpha, info):
+        if iteration == 2:
+            os.kill(os.getpid(), signal.SIGINT)
+
+    with pytest.raises(KeyboardInterrupt, match="checkpoint at iteration 2"):
+        run(p, s, out=tmp_path / "b", callback=stop)
+    resumed = run(p, s, out=tmp_path / "b", resume=True)
+    assert resumed.resumed_from == 2
+    again = resumed.summary()
+    for key in ("mass_kg", "max_ratio", "n_full_evaluations", "n_subspace_evaluations"):
+        assert again[key] == whole[key]

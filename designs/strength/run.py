@@ -115,10 +115,10 @@ def run(
 
     Examples
     --------
-    >>> from designs.strength import Problem, Settings, run
-    >>> p = Problem(shape="tube", n_harmonics=6, wall=0.5, force=[0.0, 0.0, -20.0],
+    >>> from designs.strength import Problem, Settings, run, tube
+    >>> p = Problem(shape=tube(100, 10, 10, 6), n_harmonics=6, wall=0.5, force=[0, 0, -100.0],
     ...             support_box=[-1, -11, -11, 10, 11, 11], load_box=[90, -11, -11, 101, 11, 11])
-    >>> s = run(p, Settings(progress=False, max_evals=40)).summary()
+    >>> s = run(p, Settings(progress=False, max_evals=15)).summary()
     >>> s["max_ratio_initial"] > s["ratio_max"], s["valid"], s["mass_kg"] < s["mass_uniform_kg"]
     (True, True, True)
     """

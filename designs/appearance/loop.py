@@ -3,6 +3,10 @@ every image of the level, then one GCMMA step on the densities under ``C <= C_ma
 volume bounds. The same loop runs a 2D level (one image: the grid) and the interleaved planes
 (two images, one per plank, sharing the crossing cells).
 
+With a stress limit (the problem's ``sigma_allow``) the level's
+:class:`~designs.stress_limit.StressLimit` is one more GCMMA constraint, in both forms; its
+normalization moves after every iteration and is part of the level's checkpoint.
+
 The GCMMA functions are divided by the number of mirror copies (the averaged derivatives of
 Kosaka & Swan 1999, see :mod:`designs.domain`); the objective is the mean energy per term.
 """
@@ -75,13 +79,16 @@ class LevelLoop:
     generator : PatchMatch's random generator.
     clock, history : timings and the per-iteration lists, shared by all levels.
     number : the level's index (recorded in the history).
+    stress : the level's :class:`~designs.stress_limit.StressLimit` on ``level.domain``, or
+        None (no stress limit); with one, ``history`` has a ``max_stress`` list.
     """
 
     def __init__(self, level, indices, settings, c_max, generator, clock, history, number, *,
-                 cap, extra):  # fmt: skip
+                 cap, extra, stress=None):  # fmt: skip
         self.level, self.domain, self.indices, self.s = level, level.domain, indices, settings
         self.c_max, self.gen, self.clock, self.hist = c_max, generator, clock, history
         self.number, self.cap, self.extra = number, cap, extra
+        self.stress = stress
         self.state: dict = {}
         self.info: dict = {}
 
@@ -104,7 +111,7 @@ class LevelLoop:
     def snapshot(self) -> dict:
         """What :meth:`restore` needs to continue exactly (CPU tensors)."""
         cpu = lambda t: None if t is None else t.detach().cpu().clone()  # noqa: E731
-        return {
+        saved = {
             "x": cpu(self.xd),
             "optimizer": self.opt.state_dict(),
             "matches": [cpu(m) for m in self.matches],
@@ -113,6 +120,9 @@ class LevelLoop:
             "it": self.it,
             "done": self.done,
         }
+        if self.stress is not None:
+            saved["stress"] = self.stress.state_dict()
+        return saved
 
     def restore(self, saved: dict) -> None:
         dev = self.domain.mesh.device
@@ -123,6 +133,8 @@ class LevelLoop:
         self.matches = [to(m) for m in saved["matches"]]
         self.occurrence = [to(o) for o in saved["occurrence"]]
         self.jumps, self.it, self.done = tuple(saved["jumps"]), saved["it"], saved["done"]
+        if self.stress is not None:
+            self.stress.load_state_dict(saved["stress"])
 
     def x_full(self) -> torch.Tensor:
         """The current densities of every cell (n_cells,)."""
@@ -176,6 +188,13 @@ class LevelLoop:
         if gA is not None:  # the linearization point of this step
             self.state.update(A=A, gA=gA, C=C)
         volume = [g / copies for g in domain.volume_constraints(xd)]
+        if self.stress is not None:
+            t0 = time.perf_counter()
+            S, gS = _value_and_grad(self.stress, xd)
+            clock.add("fem_s", t0)
+            if gS is not None:
+                self.state["max_stress"] = self.stress.last["max_stress"]
+            volume.append(_surrogate(S / copies, None if gS is None else gS / copies, xd))
         if s.weighted_sum is not None:  # eq. (1): A + λ C / C_opt, volume bounds only
             w = s.weighted_sum * s.alpha / (self.c_max * copies)
             objective = _surrogate(A + w * C, None if gA is None else gA + w * gC, xd)
@@ -197,19 +216,26 @@ class LevelLoop:
         hist["compliance_ratio"].append(C / self.c_max)
         hist["volume"].append(float(self.domain.volume_fraction(self.xd.detach())))
         hist["grad_ratio"].append(ratio)
+        if self.stress is not None:
+            hist["max_stress"].append(st["max_stress"])
         self.info = {
             "level": self.number, "iteration": self.it, "appearance": A_val,
             "compliance_ratio": C / self.c_max, "volume": hist["volume"][-1],
             "inner": self.opt.last.get("inner"), "evaluations": self.opt.last.get("evaluations"),
             "step_s": time.perf_counter() - t0,
         }  # fmt: skip
+        if self.stress is not None:
+            self.info["max_stress"] = st["max_stress"]
         return ratio
 
     def _feasible(self) -> bool:
-        """C within C_max (1 + 1e-3) and the volume bounds within 0.1 %."""
+        """C within C_max (1 + 1e-3), the volume bounds within 0.1 % and, with a stress limit,
+        the normalized stress constraint within 0.1 %."""
         with torch.no_grad():
             C = float(self.domain.compliance(self.xd))
             g = [float(v) / self.domain.copies for v in self.domain.volume_constraints(self.xd)]
+            if self.stress is not None:
+                g.append(float(self.stress(self.xd)))
         return C <= self.c_max * (1 + 1e-3) and max(g, default=0.0) <= 1e-3
 
     def step(self) -> None:
@@ -226,6 +252,8 @@ class LevelLoop:
         inside = clock.t["fem_s"] + clock.t["appearance_s"]
         t1 = time.perf_counter()
         self.opt.step(self._closure, objective=None if plain else self._objective)
+        if self.stress is not None:
+            self.stress.update()
         # optimizer time: the step minus the closure's own work (FEM, energy)
         spent = clock.t["fem_s"] + clock.t["appearance_s"] - inside
         clock.t["optimizer_s"] += max(0.0, time.perf_counter() - t1 - spent)

@@ -34,6 +34,17 @@ from ..config import (
     load_toml,
     resolve_file,
 )
+from ..stress_keys import (
+    KsRho,
+    NormalizationAlpha,
+    PnormP,
+    RelaxationEps,
+    RelaxationQ,
+    SigmaAllow,
+    StressMethod,
+    StressRelaxation,
+    drop_idle_stress_keys,
+)
 from .exemplars import PROCEDURAL
 
 __all__ = ["Load", "Problem", "Region", "Settings", "Support"]
@@ -114,6 +125,13 @@ class Problem(Config):
     exemplar_feature : feature size in pixels of a procedural exemplar.
     exemplar_invert : swap solid and void of the exemplar (dark pixels solid for an image).
     exemplar_seed : seed of a procedural exemplar.
+    sigma_allow : a stress limit (None: none): the largest relaxed solid von Mises stress at the
+        cells' centroids (units of E0 × strain; each level spans the same domain, so the limit
+        means the same on every level) becomes one more GCMMA constraint on every level
+        (:mod:`designs.stress_limit`); needs the settings' filter ``"none"``.
+    stress_method, pnorm_p, ks_rho, stress_relaxation, relaxation_q, relaxation_eps,
+        normalization_alpha : the aggregate, the relaxation and the adaptive normalization, as
+        in the compliance problem (:class:`designs.compliance.Problem`).
     """
 
     name: str = "custom"
@@ -138,6 +156,14 @@ class Problem(Config):
     exemplar_feature: Annotated[float, Field(gt=1)] = 20.0
     exemplar_invert: bool = False
     exemplar_seed: Seed = 0
+    sigma_allow: SigmaAllow = None
+    stress_method: StressMethod = "pnorm"
+    pnorm_p: PnormP = 8.0
+    ks_rho: KsRho = 50.0
+    stress_relaxation: StressRelaxation = "qp"
+    relaxation_q: RelaxationQ = 0.5
+    relaxation_eps: RelaxationEps = 0.2
+    normalization_alpha: NormalizationAlpha = 0.5
 
     @property
     def nelx(self) -> int:
@@ -170,6 +196,11 @@ class Problem(Config):
             raise TorchFEMError(f"symmetry lists an axis twice: {self.symmetry}")
         if self.E_min >= self.E0:
             raise TorchFEMError(f"need E_min < E0, got {self.E_min}, {self.E0}")
+
+    def to_dict(self) -> dict:
+        """Plain dict with the keys of the TOML file (None entries dropped, and the stress keys
+        at their defaults while ``sigma_allow`` is unset)."""
+        return drop_idle_stress_keys(super().to_dict())
 
     @classmethod
     def from_toml(cls, path) -> Problem:

@@ -59,6 +59,7 @@ class _Scores:
     resumed_from: int | None = None
     path: Path | None = None
     files: dict = field(default_factory=dict)
+    stress: dict | None = None
 
     @property
     def compliance_ratio(self) -> float:
@@ -76,6 +77,7 @@ class _Scores:
             "appearance_energy_c_opt": self.appearance_energy_c_opt,
             "volume_fraction": self.volume_fraction,
             "iterations": iterations,
+            **(self.stress or {}),
         }
 
 
@@ -93,13 +95,17 @@ class AppearanceResult(_Scores):
     passive_solid, passive_void, anchors : (nx, ny) bool; anchors: cells touching a support or
         a load, and the passive solid (what a cut part keeps).
     compliance, c_opt, c_max : the result's compliance, the finest level's C_opt, α C_opt.
+    stress : with a stress limit (``problem.sigma_allow``): ``sigma_allow``, ``max_stress``
+        (the largest relaxed stress of the result), ``max_stress_thresholded`` (of the result
+        thresholded at 0.5, by a fresh solve) and ``volume_fraction_thresholded``; else None.
     appearance_energy, appearance_energy_c_opt : eq. (2) of the result and of the C_opt shape
         against their nearest neighbourhoods.
     volume_fraction : of the result.
     iterations_per_level, c_opt_per_level, c_opt_iterations : per level, coarsest first.
     history : per iteration (all levels in order): ``level``, ``appearance`` (eq. 2),
         ``compliance``, ``compliance_ratio`` (C / C_max of the level), ``volume``,
-        ``grad_ratio`` (‖∇A‖ / ‖A‖).
+        ``grad_ratio`` (‖∇A‖ / ‖A‖), and ``max_stress`` (the largest relaxed stress at the
+        linearization point) with a stress limit.
     timings : seconds: ``c_opt_s``, ``fem_s``, ``matching_s``, ``appearance_s``,
         ``optimizer_s``, ``measure_s``, ``total_s`` (resumed runs included), and ``fe_solves``.
     resumed_from : the checkpoint's iteration when the run resumed, else None.

@@ -73,6 +73,11 @@ def _levels(problem, settings: Settings, device) -> list:
         return [PlanesLevel(problem, settings, device=device)]
     if not isinstance(problem, Problem):
         raise TorchFEMError(f"expected a Problem or a PlanesProblem, got {type(problem).__name__}")
+    if problem.sigma_allow is not None and settings.filter != "none":
+        raise TorchFEMError(
+            "sigma_allow needs true gradients of the stress constraint, which the sensitivity "
+            "filter does not give: use the setting filter = 'none' with it"
+        )
     shapes = level_shapes(problem.shape, settings.levels, problem.symmetry)
     return [GridLevel(problem, s, settings, device=device) for s in shapes]
 
@@ -146,6 +151,9 @@ class _Run:
             self.exemplars = [self.levels[0].exemplars(settings, dev)]
         self.gen = torch.Generator(device=dev).manual_seed(int(settings.seed))
         self.hist = {k: [] for k in _HISTORY}
+        self.sigma_allow = getattr(problem, "sigma_allow", None)
+        if self.sigma_allow is not None:
+            self.hist["max_stress"] = []
         self.its: list = []
         self.clock = Clock()
         self.level_no, self.saved_loop, self.iteration = 0, None, 0
@@ -181,9 +189,14 @@ class _Run:
         indices = self.indices(k)
         last = k == len(self.levels) - 1
         c_max = s.alpha * self.reference.c_opt_per_level[k]
+        stress = None
+        if self.sigma_allow is not None:
+            from ..stress_limit import stress_limit
+
+            stress = stress_limit(level.domain, self.problem)
         loop = LevelLoop(
             level, indices, s, c_max, self.gen, self.clock, self.hist, k,
-            cap=s.caps[k], extra=s.feasibility_iterations if last else 0,
+            cap=s.caps[k], extra=s.feasibility_iterations if last else 0, stress=stress,
         )  # fmt: skip
         if self.saved_loop is not None:
             loop.restore(self.saved_loop)
@@ -248,11 +261,16 @@ class _Run:
                 _measure(img, ix, m, s, self.gen)[0]
                 for img, ix, m in zip(fine.images(x_opt), indices, starts, strict=True)
             ]
-        return {
+        measured = {
             "x_final": x_final, "x_opt": x_opt, "compliance": C,
             "energy": sum(a for a, _ in finals), "energy_c_opt": sum(copt),
             "matches": [m for _, m in finals],
         }  # fmt: skip
+        if loop.stress is not None:
+            from ..compliance.run import stress_report
+
+            measured["stress"] = stress_report(fine.domain, loop.stress, loop.xd.detach())
+        return measured
 
 
 def run(
@@ -333,7 +351,7 @@ def _result(state: _Run, m: dict, timings: dict, resumed_from):
         appearance_energy=m["energy"], appearance_energy_c_opt=m["energy_c_opt"],
         volume_fraction=float(m["x_final"].mean()), c_opt_per_level=list(ref.c_opt_per_level),
         c_opt_iterations=list(ref.iterations_per_level), history=state.hist, timings=timings,
-        resumed_from=resumed_from,
+        resumed_from=resumed_from, stress=m.get("stress"),
     )  # fmt: skip
     if isinstance(fine, PlanesLevel):
         return PlanesResult(

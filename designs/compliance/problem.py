@@ -29,6 +29,18 @@ from ..config import (
     UnitInterval,
     load_toml,
 )
+from ..stress_keys import (
+    KsRho,
+    NormalizationAlpha,
+    PnormP,
+    RelaxationEps,
+    RelaxationQ,
+    SigmaAllow,
+    StressMethod,
+    StressRelaxation,
+    check_stress_limit,
+    drop_idle_stress_keys,
+)
 
 FILTERS = ("sensitivity", "density", "none")
 OPTIMIZERS = ("oc", "mma", "gcmma")
@@ -124,6 +136,18 @@ class Problem(Config):
     symmetry : axes (``"x"``, ``"y"``, ``"z"``) of mirror planes through the domain's centre;
         only one half (quarter …) of the cells are design variables (Martínez et al. 2015
         §5.2).
+    sigma_allow : a stress limit (None: none): the largest relaxed solid von Mises stress at
+        the cells' centroids, over every load case, in units of E0 × strain, becomes one more
+        MMA/GCMMA constraint (:mod:`designs.stress_limit`); needs optimizer ``"mma"`` or
+        ``"gcmma"`` and filter ``"density"`` or ``"none"``.
+    stress_method : its aggregate, ``"pnorm"`` (exponent ``pnorm_p``) or ``"ks"`` (``ks_rho``),
+        rescaled towards the true maximum every iteration (Le et al. 2010; damping
+        ``normalization_alpha``, 1: none).
+    pnorm_p, ks_rho : the aggregates' parameters.
+    stress_relaxation : η(ρ) of the relaxed stress η σ: ``"qp"`` (ρ^q, q = ``relaxation_q``),
+        ``"epsilon"`` (ε = ``relaxation_eps``) or ``"stiffness"`` (E(ρ)/E0).
+    relaxation_q, relaxation_eps : q of ``"qp"``, ε of ``"epsilon"``.
+    normalization_alpha : damping α of the adaptive normalization.
     """
 
     name: str = "custom"
@@ -155,6 +179,14 @@ class Problem(Config):
     passive: list[Region] = field(default_factory=list)
     self_weight: NonNegativeFloat = 0.0
     symmetry: list[Literal["x", "y", "z"]] = field(default_factory=list)
+    sigma_allow: SigmaAllow = None
+    stress_method: StressMethod = "pnorm"
+    pnorm_p: PnormP = 8.0
+    ks_rho: KsRho = 50.0
+    stress_relaxation: StressRelaxation = "qp"
+    relaxation_q: RelaxationQ = 0.5
+    relaxation_eps: RelaxationEps = 0.2
+    normalization_alpha: NormalizationAlpha = 0.5
 
     @property
     def dim(self) -> int:
@@ -193,6 +225,7 @@ class Problem(Config):
         for ok, message in checks:
             if not ok:
                 raise TorchFEMError(message)
+        check_stress_limit(self.sigma_allow, optimizer=self.optimizer, filter=self.filter)
         for load in self.loads:
             if len(load.force) != self.dim:
                 raise TorchFEMError(f"load force {load.force} must have {self.dim} components")
@@ -212,6 +245,11 @@ class Problem(Config):
             raise TorchFEMError(
                 f"case_weights has {len(self.case_weights)} entries for {n_cases} load cases"
             )
+
+    def to_dict(self) -> dict:
+        """Plain dict with the keys of the TOML file (None entries dropped, and the stress keys
+        at their defaults while ``sigma_allow`` is unset)."""
+        return drop_idle_stress_keys(super().to_dict())
 
     @classmethod
     def from_toml(cls, path) -> Problem:

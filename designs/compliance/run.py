@@ -14,6 +14,7 @@ import torch
 from tqdm.auto import tqdm
 
 from torchfem.devices import resolve_device
+from torchfem.errors import TorchFEMError
 from torchfem.optim import GCMMA, MMA, OC
 
 from ..checkpoint import Checkpoints
@@ -32,7 +33,9 @@ def make_optimizer(problem: Problem, params):
     return cls(params, lower=0.0, upper=1.0, move=problem.move)
 
 
-def _closure(domain: DesignDomain, x, optimizer: str, scale: float, state: dict, evals: list):
+def _closure(
+    domain: DesignDomain, x, optimizer: str, scale: float, state: dict, evals: list, stress=None
+):
     """Objective and constraints as the optimizer wants them, each divided by the number of
     mirror copies (the averaged derivatives of Kosaka & Swan 1999, see
     :mod:`designs.domain`).
@@ -40,7 +43,8 @@ def _closure(domain: DesignDomain, x, optimizer: str, scale: float, state: dict,
     OC gets top88's form (compliance; ``Σ x_phys − v_max N``), so its bisection runs on the same
     numbers as the 88-line code. MMA/GCMMA get the scaled form Svanberg recommends: objective
     ``scale · c / c_0`` (scale 10) and the domain's volume bounds ``V / v_max − 1`` and
-    ``1 − V / v_min``.
+    ``1 − V / v_min``, then the stress limit ``stress`` (a
+    :class:`designs.stress_limit.StressLimit`, or None) when there is one.
     """
     n, copies = domain.mesh.n_cells, domain.copies
 
@@ -53,16 +57,21 @@ def _closure(domain: DesignDomain, x, optimizer: str, scale: float, state: dict,
         if state.get("scale") is None:
             state["scale"] = scale / float(c.detach())
         g = domain.volume_bounds(ev["volume_fraction"])
+        if stress is not None:
+            g.append(stress(x))
+            evals[-1]["max_stress"] = stress.last["max_stress"]
         return c * state["scale"] / copies, [gi / copies for gi in g]
 
     return closure
 
 
-def new_history(domain: DesignDomain) -> dict:
-    """The per-iteration lists :func:`minimize` fills."""
+def new_history(domain: DesignDomain, *, stress: bool = False) -> dict:
+    """The per-iteration lists :func:`minimize` fills (``max_stress`` with a stress limit)."""
     history = {"compliance": [], "volume_fraction": [], "change": []}
     if len(domain.external) > 1:
         history["case_compliance"] = []
+    if stress:
+        history["max_stress"] = []
     return history
 
 
@@ -79,6 +88,7 @@ def minimize(
     it: int = 0,
     scale: float = 10.0,
     after=None,
+    stress=None,
 ) -> tuple[int, bool]:
     """The iterations of the compliance design on any density domain: minimize its compliance
     under its volume bounds from design ``x`` (n_vars,), updated in place, with ``opt`` (an
@@ -89,13 +99,21 @@ def minimize(
     ``history`` (see :func:`new_history`) and ``state`` (the objective scale) carry over a
     resume; ``scale`` sets the MMA/GCMMA objective ``scale · c / c_0``; ``after(it, ev, change,
     converged)`` is called after every iteration with the evaluation at the design the step
-    started from. Returns the iteration count and whether it converged.
+    started from. ``stress`` (a :class:`designs.stress_limit.StressLimit`, MMA/GCMMA only)
+    adds its constraint; its normalization moves after every step and lives in
+    ``state["stress"]`` (so a checkpoint of ``state`` resumes it), and ``history["max_stress"]``
+    (:func:`new_history` with ``stress=True``) gets the largest relaxed stress of the design the
+    step started from. Returns the iteration count and whether it converged.
     """
+    if stress is not None and optimizer == "oc":
+        raise TorchFEMError("OC takes one constraint: a stress limit needs 'mma' or 'gcmma'")
+    if stress is not None and state.get("stress") is not None:
+        stress.load_state_dict(state["stress"])
     projection = domain.projection
     converged = bool(history["change"]) and history["change"][-1] <= tol
     while it < max_iter and not converged:
         evals: list = []
-        opt.step(_closure(domain, x, optimizer, scale, state, evals))
+        opt.step(_closure(domain, x, optimizer, scale, state, evals, stress))
         it += 1
         ev = evals[0]  # the evaluation at the design the step started from
         change = opt.last["change"]
@@ -104,6 +122,10 @@ def minimize(
         history["change"].append(change)
         if "case_compliance" in history:
             history["case_compliance"].append(ev["cases"].tolist())
+        if stress is not None:
+            history["max_stress"].append(ev["max_stress"])
+            stress.update()
+            state["stress"] = stress.state_dict()
         beta_moved = projection.update(change) if projection is not None else False
         converged = change <= tol and not beta_moved
         if projection is not None:
@@ -126,7 +148,12 @@ class ComplianceResult:
         cases.
     iterations, converged : iterations done; whether the largest density change fell to
         ``problem.tol``.
+        With a stress limit, ``max_stress``: the largest relaxed stress of that design.
     timings : ``total_s`` (resumed runs included) and ``per_iteration_s``.
+    stress : with a stress limit (``problem.sigma_allow``): ``sigma_allow``, ``max_stress``
+        (the largest relaxed stress η σ_vm of the final design), ``max_stress_thresholded``
+        (the largest solid von Mises stress of the final design thresholded at 0.5, by a fresh
+        solve) and ``volume_fraction_thresholded``; None without one.
     anchors, passive_solid, passive_void : grid-shaped bool: cells touching a support or a
         load, cells fixed solid, cells fixed void.
     cell_size, origin : (dim,) model units.
@@ -151,12 +178,14 @@ class ComplianceResult:
     resumed_from: int | None = None
     path: Path | None = None
     files: dict = field(default_factory=dict)
+    stress: dict | None = None
 
     def summary(self) -> dict:
         """Final scalars: ``compliance`` (of the last analysed design), ``volume_fraction``,
-        ``iterations``, ``converged``, ``n_cells``, ``n_design_variables``, ``time_s``."""
+        ``iterations``, ``converged``, ``n_cells``, ``n_design_variables``, ``time_s``; with a
+        stress limit also the entries of :attr:`stress`."""
         history = self.history["compliance"]
-        return {
+        out = {
             "compliance": history[-1] if history else None,
             "volume_fraction": float(self.density.mean()),
             "iterations": self.iterations,
@@ -165,6 +194,9 @@ class ComplianceResult:
             "n_design_variables": self.n_design_variables,
             "time_s": self.timings["total_s"],
         }
+        if self.stress is not None:
+            out.update(self.stress)
+        return out
 
     def to_result(self) -> Result:
         """The result directory's record (``docs/results.md``)."""
@@ -239,9 +271,14 @@ def run(
     device = resolve_device(device)
     _check_memory(problem, settings, device)
     model = ComplianceModel(problem, device=device, backend=settings.backend)
+    stress = None
+    if problem.sigma_allow is not None:
+        from ..stress_limit import stress_limit
+
+        stress = stress_limit(model, problem)
     x = model.initial().requires_grad_(True)
     opt = make_optimizer(problem, [x])
-    history = new_history(model)
+    history = new_history(model, stress=stress is not None)
     state: dict = {"scale": None}
     saved = ckpt.load()
     if saved is not None:
@@ -267,6 +304,8 @@ def run(
         bar.set_postfix(c=f"{history['compliance'][-1]:.5g}", ch=f"{change:.3f}", refresh=False)
         if callback is not None:
             info = {"change": change, "compliance": history["compliance"][-1]}
+            if stress is not None:
+                info["max_stress"] = history["max_stress"][-1]
             callback(it, ev["x_phys"], info)
         ckpt.step(it, snapshot, last=converged or it == problem.max_iter)
         clock[0] = time.perf_counter()
@@ -274,12 +313,31 @@ def run(
     with ckpt.guard(), bar:  # the bar is cleared however the loop ends
         it, converged = minimize(
             model, x, opt, optimizer=problem.optimizer, max_iter=problem.max_iter,
-            tol=problem.tol, history=history, state=state, it=start, after=after,
+            tol=problem.tol, history=history, state=state, it=start, after=after, stress=stress,
         )  # fmt: skip
     per_iteration = float(np.mean(iter_times)) if iter_times else None
     timings = {"total_s": ckpt.elapsed, "per_iteration_s": per_iteration}
     result = _result(model, x, settings, history, it, converged, timings, ckpt.resumed_from)
+    if stress is not None:
+        result = dataclasses.replace(result, stress=stress_report(model, stress, x))
     return finish(result, out)
+
+
+def stress_report(domain: DesignDomain, stress, x: torch.Tensor, level: float = 0.5) -> dict:
+    """The stress scalars of design ``x`` under the limit ``stress``: ``sigma_allow``,
+    ``max_stress`` (relaxed), ``max_stress_thresholded`` and ``volume_fraction_thresholded``
+    (the design thresholded at ``level``, by a fresh solve)."""
+    from ..stress_limit import thresholded_stress
+
+    with torch.no_grad():
+        x_phys, _ = domain.physical(x)
+    check = thresholded_stress(domain, x_phys, level)
+    return {
+        "sigma_allow": stress.sigma_allow,
+        "max_stress": stress.max_stress(x.detach()),
+        "max_stress_thresholded": check["max_von_mises"],
+        "volume_fraction_thresholded": check["volume_fraction"],
+    }
 
 
 def _check_memory(problem: Problem, settings: Settings, device) -> None:

@@ -99,12 +99,18 @@ class DesignDomain:
         resumed loop repeats an uninterrupted one exactly.
     fixed : (n_cells,) densities of the passive cells in [0, 1], NaN for designed cells;
         None: every cell is designed.
+    outside : (n_cells,) bool, cells of a Grid that are not part of the design domain (an
+        L-shaped domain in a square grid): void, left out of the filter (cells along the
+        domain's edges are averaged over the domain only, as on a mesh of the domain) and of
+        the volume fraction (a fraction of the domain's volume); the nodes that touch no domain
+        cell are clamped, so the solve has the domain's unknowns only.
     symmetry : mirror axes (``"x"``, ``"y"``, ``"z"``) through the grid's centre (a Grid only).
     interpolation : ``"simp"``, ``"ramp"`` or ``"pedersen"`` (:mod:`torchfem.interpolation`),
         with ``penal``, ``E0``, ``E_min``, ``ramp_q`` and ``pedersen_mu``.
     filter : ``"none"``, ``"density"`` (Bruns & Tortorelli 2001) or ``"sensitivity"``
         (Sigmund 1997, on the whole compliance gradient, loads included), radius ``rmin`` in
-        model units.
+        model units, weights ``(1 − d / rmin)^filter_exponent`` (1: the cone of top88; PolyStress
+        uses 3).
     projection : a :class:`torchfem.filters.Heaviside` after the density filter, or None.
     self_weight : gravity g: each cell adds ``−g x_e V_e / k`` along −y to each of its k nodes
         (Martínez et al. 2015 §5.1), V_e the cell's volume (area in 2D).
@@ -115,6 +121,8 @@ class DesignDomain:
     ----------
     elasticity, mesh : the FE model and its mesh.
     fixed : (n_cells,) bool, the cells outside the design vector.
+    inside, n_inside : (n_cells,) bool, the cells of the domain (all but ``outside``), and
+        their number.
     fixed_value : (n_cells,) their densities (NaN elsewhere).
     passive_solid, passive_void : (n_cells,) bool, cells fixed to 1 and to 0.
     variables : (n_cells,) long, the design variable of every cell, −1 for fixed cells.
@@ -130,6 +138,7 @@ class DesignDomain:
         elasticity: Elasticity,
         *,
         fixed: torch.Tensor | None = None,
+        outside: torch.Tensor | None = None,
         symmetry: Sequence[str] = (),
         interpolation: str = "simp",
         penal: float = 3.0,
@@ -139,6 +148,7 @@ class DesignDomain:
         pedersen_mu: float = 0.25,
         filter: str = "none",
         rmin: float | None = None,
+        filter_exponent: float = 1.0,
         projection: Heaviside | None = None,
         self_weight: float = 0.0,
         volfrac: float = 1.0,
@@ -160,8 +170,9 @@ class DesignDomain:
         if not (self_weight >= 0):
             raise TorchFEMError(f"self_weight must be >= 0, got {self_weight}")
         self.volfrac, self.vmin, self.self_weight = float(volfrac), float(vmin), float(self_weight)
+        self._outside(outside)
         self._design_map(fixed, symmetry)
-        self._filters(filter, rmin, projection)
+        self._filters(filter, rmin, projection, filter_exponent)
         self.external = self._external_forces()
         n_cases = self.external.shape[0]
         weights = [1.0] * n_cases if case_weights is None else list(case_weights)
@@ -175,10 +186,30 @@ class DesignDomain:
             v = mesh.volumes().to(mesh.dtype)
             self.uniform = bool((v == v[0]).all())
             self.cell_volume = float(v[0]) if self.uniform else v
+        self.n_inside = int(self.inside.sum())
         self.solves = 0
         self._cache = None
 
     # ------------------------------------------------------------------ construction
+    def _outside(self, outside) -> None:
+        """The domain's cells (``inside``); clamps the nodes outside it."""
+        mesh = self.mesh
+        if outside is None:
+            self.inside = torch.ones(mesh.n_cells, dtype=torch.bool, device=mesh.device)
+            return
+        if not isinstance(mesh, Grid):
+            raise TorchFEMError("outside needs a Grid (a Mesh is its own domain: leave cells out)")
+        out = torch.as_tensor(outside, device=mesh.device).reshape(-1)
+        if out.shape != (mesh.n_cells,) or out.dtype != torch.bool:
+            raise TorchFEMError(f"outside must be a ({mesh.n_cells},) bool mask of cells")
+        if bool(out.all()):
+            raise TorchFEMError("every cell is outside the domain")
+        self.inside = ~out
+        used = torch.zeros(mesh.n_nodes, dtype=torch.bool, device=mesh.device)
+        used[mesh.cells[self.inside].reshape(-1)] = True
+        if not bool(used.all()):
+            self.elasticity.fix(torch.nonzero(~used).reshape(-1))
+
     def _design_map(self, fixed, symmetry) -> None:
         mesh, n = self.mesh, self.mesh.n_cells
         dev, dt = mesh.device, mesh.dtype
@@ -193,6 +224,7 @@ class DesignDomain:
             if bool(((given[known] < 0) | (given[known] > 1)).any()):
                 raise TorchFEMError("fixed densities must lie in [0, 1] (NaN for designed cells)")
             value = given.clone()
+        value[~self.inside] = 0.0
         axes = sorted({AXES.index(a) for a in symmetry if a in AXES})
         if len(axes) != len(list(symmetry)) or any(a >= mesh.dim for a in axes):
             raise TorchFEMError(f"symmetry axes must be among {AXES[: mesh.dim]!r}, got {symmetry}")
@@ -218,7 +250,7 @@ class DesignDomain:
         self.copies = 2 ** len(axes)
         self.symmetry = tuple(AXES[a] for a in axes)
 
-    def _filters(self, name, rmin, projection) -> None:
+    def _filters(self, name, rmin, projection, exponent=1.0) -> None:
         if name not in FILTERS:
             raise TorchFEMError(f"filter must be one of {FILTERS}, got {name!r}")
         if name != "none" and rmin is None:
@@ -226,8 +258,13 @@ class DesignDomain:
         if projection is not None and name != "density":
             raise TorchFEMError("a Heaviside projection needs filter = 'density'")
         self.filter = name
-        self.density_filter = DensityFilter(self.mesh, rmin) if name == "density" else None
-        sens = SensitivityFilter(self.mesh, rmin) if name == "sensitivity" else None
+        options = {"exponent": exponent}
+        if not bool(self.inside.all()):
+            options["domain"] = self.inside
+        self.density_filter = (
+            DensityFilter(self.mesh, rmin, **options) if name == "density" else None
+        )
+        sens = SensitivityFilter(self.mesh, rmin, **options) if name == "sensitivity" else None
         self.sensitivity_filter = sens
         self.projection = projection
 
@@ -250,13 +287,13 @@ class DesignDomain:
         fixed cells' volume."""
         free = ~self.fixed
         if self.uniform:
-            n, n_free = self.mesh.n_cells, int(free.sum())
+            n, n_free = self.n_inside, int(free.sum())
             fixed_sum = float(self._fill[self.fixed].sum()) if bool(self.fixed.any()) else 0.0
             value = (self.volfrac * n - fixed_sum) / n_free
         else:
             v = self.cell_volume
             fixed_part = float((v * self._fill)[self.fixed].sum())
-            value = (self.volfrac * float(v.sum()) - fixed_part) / float(v[free].sum())
+            value = (self.volfrac * float(v[self.inside].sum()) - fixed_part) / float(v[free].sum())
         if not 0 < value <= 1:
             raise TorchFEMError(
                 f"volfrac {self.volfrac} is impossible with the passive regions "
@@ -365,10 +402,11 @@ class DesignDomain:
 
     # ------------------------------------------------------------------ volume
     def _volume_fraction(self, x_phys: torch.Tensor) -> torch.Tensor:
+        """Of the domain: cells outside it are void and do not count."""
         if self.uniform:
-            return x_phys.mean()
+            return x_phys.mean() if self.n_inside == len(x_phys) else x_phys.sum() / self.n_inside
         v = self.cell_volume
-        return (v * x_phys).sum() / v.sum()
+        return (v * x_phys).sum() / v[self.inside].sum()
 
     def volume_fraction(self, x: torch.Tensor) -> torch.Tensor:
         """Volume fraction of the whole domain (fixed cells included) of design ``x``."""

@@ -5,11 +5,15 @@ docs_dir: docs
 strict: true
 theme:
   name: material
+  # system fonts: no Google Fonts request when a page opens (nothing is fetched from outside)
+  font: false
   features:
     - navigation.sections
     - content.code.copy
 markdown_extensions:
   - admonition
+  - attr_list  # image sizes on the home page
+  - md_in_html  # the home page's figure
   - tables
   - toc:
       permalink: true
@@ -28,6 +32,15 @@ plugins:
             show_source: false
             members_order: source
             show_root_heading: true
+            # doctests under "Example" (singular) or under no heading render as pycon code
+            extensions:
+              - docs/hooks/doctest_examples.py
+# MathJax served by the site itself (assets/mathjax/, from the django-static-mathjax wheel)
+hooks:
+  - docs/hooks/mathjax.py
+extra_javascript:
+  - javascripts/mathjax.js
+  - assets/mathjax/tex-mml-chtml.js
 nav:
   - Home: index.md
   - User guide:

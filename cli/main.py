@@ -22,6 +22,8 @@ RUNNERS: tuple[str, ...] = (
     "cli.run_frequency",
     "cli.run_mass",
     "cli.run_appearance",
+    "cli.run_stress",
+    "cli.run_strength",
 )
 
 

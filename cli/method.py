@@ -31,6 +31,8 @@ class DesignCommand:
     module : the design package, e.g. ``"designs.compliance"``.
     help, description : one line for ``torchfem run --help``; the paragraph of ``--help``.
     builtins : the built-in problems ``--problem`` chooses from (empty: ``--config`` only).
+    problem_files : ``--problem`` also takes a problem TOML file (a path ending in ``.toml``),
+        as ``--config`` does.
     default : the built-in used when neither ``--problem`` nor ``--config`` is given.
     sizes : integer keywords of ``builtin()`` offered as options (``nelx`` …).
     skip : problem fields kept off the command line (tables, masks: TOML only).
@@ -47,6 +49,7 @@ class DesignCommand:
     help: str
     description: str
     builtins: tuple[str, ...] = ()
+    problem_files: bool = False
     default: str | None = None
     sizes: tuple[str, ...] = ()
     skip: tuple[str, ...] = ()
@@ -65,13 +68,14 @@ class DesignCommand:
         design = importlib.import_module(self.module)
         source = p.add_argument_group("problem")
         if self.builtins:
+            names = "|".join(self.builtins) + ("|FILE.toml" if self.problem_files else "")
             source.add_argument(
                 "--problem",
-                choices=self.builtins,
-                help=f"a built-in problem (default: {self.default})"
-                if self.default
-                else "a built-in problem",
-            )
+                choices=None if self.problem_files else self.builtins,
+                metavar=names if self.problem_files else None,
+                help=(f"a built-in problem{' or a problem TOML file' * self.problem_files}"
+                      + (f" (default: {self.default})" if self.default else "")),
+            )  # fmt: skip
         source.add_argument("--config", help="a problem TOML file (its keys: the options below)")
         for size in self.sizes:
             source.add_argument(
@@ -101,6 +105,15 @@ class DesignCommand:
 
         design = importlib.import_module(self.module)
         sizes = given(args, self.sizes)
+        name = getattr(args, "problem", None)
+        if self.problem_files and name is not None and name not in self.builtins:
+            if not name.endswith(".toml"):
+                raise TorchFEMError(
+                    f"--problem {name!r}: choose one of {', '.join(self.builtins)} or a .toml file"
+                )
+            if args.config:
+                raise TorchFEMError("give --problem or --config, not both")
+            args.config, args.problem = name, None
         if args.config and getattr(args, "problem", None):
             raise TorchFEMError("give --problem or --config, not both")
         if args.config:

@@ -330,8 +330,11 @@ class DesignDomain:
 
     # ------------------------------------------------------------------ physics
     def stiffness(self, x_fe: torch.Tensor) -> torch.Tensor:
-        """Per-cell stiffness scale (n_cells,) of the interpolation law."""
-        return interpolate(self.interpolation, x_fe, **self.law)
+        """Per-cell stiffness scale (n_cells,) of the interpolation law; 0 outside the domain
+        (a cell outside is no material at all, not the soft void that keeps K regular: its
+        nodes are clamped, and void would tie the domain's edges to them)."""
+        E = interpolate(self.interpolation, x_fe, **self.law)
+        return E if self.n_inside == len(E) else torch.where(self.inside, E, 0.0)
 
     def forces(self, x_fe: torch.Tensor) -> torch.Tensor:
         """Loads (n_cases, n_dofs): the external ones plus the self-weight of ``x_fe``."""

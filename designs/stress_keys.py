@@ -1,5 +1,5 @@
 """The keys of a stress limit in the compliance and appearance problems: their field types, their
-defaults, and the checks a problem makes (see :mod:`designs.stress_limit` for the constraint).
+defaults, and the checks a problem makes (see :mod:`designs.stress.constraint` for the constraint).
 
 Kept apart from the constraint so a problem module imports them without the stress design."""
 

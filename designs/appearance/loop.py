@@ -4,7 +4,7 @@ volume bounds. The same loop runs a 2D level (one image: the grid) and the inter
 (two images, one per plank, sharing the crossing cells).
 
 With a stress limit (the problem's ``sigma_allow``) the level's
-:class:`~designs.stress_limit.StressLimit` is one more GCMMA constraint, in both forms; its
+:class:`~designs.stress.StressConstraint` is one more GCMMA constraint, in both forms; its
 normalization moves after every iteration and is part of the level's checkpoint.
 
 The GCMMA functions are divided by the number of mirror copies (the averaged derivatives of
@@ -79,7 +79,7 @@ class LevelLoop:
     generator : PatchMatch's random generator.
     clock, history : timings and the per-iteration lists, shared by all levels.
     number : the level's index (recorded in the history).
-    stress : the level's :class:`~designs.stress_limit.StressLimit` on ``level.domain``, or
+    stress : the level's :class:`~designs.stress.StressConstraint` on ``level.domain``, or
         None (no stress limit); with one, ``history`` has a ``max_stress`` list.
     """
 

@@ -128,7 +128,7 @@ class Problem(Config):
     sigma_allow : a stress limit (None: none): the largest relaxed solid von Mises stress at the
         cells' centroids (units of E0 × strain; each level spans the same domain, so the limit
         means the same on every level) becomes one more GCMMA constraint on every level
-        (:mod:`designs.stress_limit`); needs the settings' filter ``"none"``.
+        (:mod:`designs.stress.constraint`); needs the settings' filter ``"none"``.
     stress_method, pnorm_p, ks_rho, stress_relaxation, relaxation_q, relaxation_eps,
         normalization_alpha : the aggregate, the relaxation and the adaptive normalization, as
         in the compliance problem (:class:`designs.compliance.Problem`).

@@ -191,7 +191,7 @@ class _Run:
         c_max = s.alpha * self.reference.c_opt_per_level[k]
         stress = None
         if self.sigma_allow is not None:
-            from ..stress_limit import stress_limit
+            from ..stress.constraint import stress_limit
 
             stress = stress_limit(level.domain, self.problem)
         loop = LevelLoop(

@@ -99,6 +99,36 @@ class Region(Config):
         _one_region(self, "passive")
 
 
+def check_regions(dim: int, groups: dict) -> None:
+    """The rules of regions in a ``dim``-D problem, ``groups`` the entries by name (``"loads"``,
+    ``"supports"``, ``"passive"`` …): every load force has ``dim`` components, every box
+    ``dim`` coordinates per corner, and every support's dofs are axes of the problem (all of
+    them when unset, filled in here)."""
+    for load in groups.get("loads", []):
+        if len(load.force) != dim:
+            raise TorchFEMError(f"load force {load.force} must have {dim} components")
+    for group, entries in groups.items():
+        for entry in entries:
+            if entry.box is not None and any(len(c) != dim for c in entry.box):
+                raise TorchFEMError(
+                    f"a box of {group} needs {dim} coordinates per corner, got {entry.box}"
+                )
+    for s in groups.get("supports", []):
+        if s.dofs is None:
+            s.dofs = AXES[:dim]
+        if any(a not in AXES[:dim] for a in s.dofs):
+            raise TorchFEMError(f"support dofs {s.dofs!r} must be among {AXES[:dim]!r}")
+
+
+def resolve_masks(data: dict, path: Path, keys) -> None:
+    """Make the ``mask`` files of the regions under ``keys`` of a TOML table relative to the
+    TOML file ``path`` (in place)."""
+    for key in keys:
+        for entry in data.get(key, []) if isinstance(data.get(key), list) else []:
+            if isinstance(entry, dict) and isinstance(entry.get("mask"), str):
+                entry["mask"] = str((path.parent / entry["mask"]).resolve())
+
+
 @dataclass
 class Problem(Config):
     """A minimum-compliance topology optimization problem on a structured grid.
@@ -138,7 +168,7 @@ class Problem(Config):
         §5.2).
     sigma_allow : a stress limit (None: none): the largest relaxed solid von Mises stress at
         the cells' centroids, over every load case, in units of E0 × strain, becomes one more
-        MMA/GCMMA constraint (:mod:`designs.stress_limit`); needs optimizer ``"mma"`` or
+        MMA/GCMMA constraint (:mod:`designs.stress.constraint`); needs optimizer ``"mma"`` or
         ``"gcmma"`` and filter ``"density"`` or ``"none"``.
     stress_method : its aggregate, ``"pnorm"`` (exponent ``pnorm_p``) or ``"ks"`` (``ks_rho``),
         rescaled towards the true maximum every iteration (Le et al. 2010; damping
@@ -226,20 +256,7 @@ class Problem(Config):
             if not ok:
                 raise TorchFEMError(message)
         check_stress_limit(self.sigma_allow, optimizer=self.optimizer, filter=self.filter)
-        for load in self.loads:
-            if len(load.force) != self.dim:
-                raise TorchFEMError(f"load force {load.force} must have {self.dim} components")
-        for group, entries in (("loads", self.loads), ("supports", self.supports)):
-            for entry in entries:
-                if entry.box is not None and any(len(c) != self.dim for c in entry.box):
-                    raise TorchFEMError(
-                        f"a box of {group} needs {self.dim} coordinates per corner, got {entry.box}"
-                    )
-        for s in self.supports:
-            if s.dofs is None:
-                s.dofs = AXES[: self.dim]
-            if any(a not in AXES[: self.dim] for a in s.dofs):
-                raise TorchFEMError(f"support dofs {s.dofs!r} must be among {AXES[: self.dim]!r}")
+        check_regions(self.dim, {"loads": self.loads, "supports": self.supports})
         n_cases = max((ld.case for ld in self.loads), default=0) + 1
         if self.case_weights is not None and len(self.case_weights) != n_cases:
             raise TorchFEMError(
@@ -258,11 +275,7 @@ class Problem(Config):
         sized by ``shape``)."""
         path = Path(path)
         data = load_toml(path)
-        for key in ("loads", "supports", "passive"):
-            for entry in data.get(key, []) if isinstance(data.get(key), list) else []:
-                if isinstance(entry, dict) and isinstance(entry.get("mask"), str):
-                    # mask files are relative to the TOML file
-                    entry["mask"] = str((path.parent / entry["mask"]).resolve())
+        resolve_masks(data, path, ("loads", "supports", "passive"))
         base = data.pop("base", None)
         if base is None:
             return cls.from_dict(data, source=str(path))

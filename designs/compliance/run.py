@@ -44,7 +44,7 @@ def _closure(
     numbers as the 88-line code. MMA/GCMMA get the scaled form Svanberg recommends: objective
     ``scale · c / c_0`` (scale 10) and the domain's volume bounds ``V / v_max − 1`` and
     ``1 − V / v_min``, then the stress limit ``stress`` (a
-    :class:`designs.stress_limit.StressLimit`, or None) when there is one.
+    :class:`designs.stress.StressConstraint`, or None) when there is one.
     """
     n, copies = domain.mesh.n_cells, domain.copies
 
@@ -99,7 +99,7 @@ def minimize(
     ``history`` (see :func:`new_history`) and ``state`` (the objective scale) carry over a
     resume; ``scale`` sets the MMA/GCMMA objective ``scale · c / c_0``; ``after(it, ev, change,
     converged)`` is called after every iteration with the evaluation at the design the step
-    started from. ``stress`` (a :class:`designs.stress_limit.StressLimit`, MMA/GCMMA only)
+    started from. ``stress`` (a :class:`designs.stress.StressConstraint`, MMA/GCMMA only)
     adds its constraint; its normalization moves after every step and lives in
     ``state["stress"]`` (so a checkpoint of ``state`` resumes it), and ``history["max_stress"]``
     (:func:`new_history` with ``stress=True``) gets the largest relaxed stress of the design the
@@ -273,7 +273,7 @@ def run(
     model = ComplianceModel(problem, device=device, backend=settings.backend)
     stress = None
     if problem.sigma_allow is not None:
-        from ..stress_limit import stress_limit
+        from ..stress.constraint import stress_limit
 
         stress = stress_limit(model, problem)
     x = model.initial().requires_grad_(True)
@@ -327,7 +327,7 @@ def stress_report(domain: DesignDomain, stress, x: torch.Tensor, level: float = 
     """The stress scalars of design ``x`` under the limit ``stress``: ``sigma_allow``,
     ``max_stress`` (relaxed), ``max_stress_thresholded`` and ``volume_fraction_thresholded``
     (the design thresholded at ``level``, by a fresh solve)."""
-    from ..stress_limit import thresholded_stress
+    from ..stress.model import thresholded_stress
 
     with torch.no_grad():
         x_phys, _ = domain.physical(x)

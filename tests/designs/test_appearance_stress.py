@@ -6,7 +6,7 @@ import torch
 
 from designs.appearance import Settings, builtin, compliance_reference, run
 from designs.appearance.levels import GridLevel
-from designs.stress_limit import StressLimit, thresholded_stress
+from designs.stress import StressConstraint, thresholded_stress
 from torchfem.errors import TorchFEMError
 
 SETTINGS = Settings(delta=2, levels=2, iterations=[10, 6], copt_iterations=[30, 15],
@@ -30,7 +30,7 @@ def test_the_bridge_ends_under_its_stress_limit():
     assert "sigma_allow" not in free.to_result().problem
     level = GridLevel(problem, (32, 16), SETTINGS)
     x = torch.as_tensor(free.density.reshape(-1))
-    relaxed0 = StressLimit(level.domain, 1.0).max_stress(level.domain.design(x))
+    relaxed0 = StressConstraint(level.domain, 1.0).max_stress(level.domain.design(x))
     thresholded0 = thresholded_stress(level.domain, x)["max_von_mises"]
     sigma = 0.8 * relaxed0
     res = run(bridge(sigma_allow=sigma), SETTINGS, reference=ref)

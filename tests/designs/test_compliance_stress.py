@@ -10,7 +10,7 @@ from helpers import usage_error
 
 from cli.main import main
 from designs.compliance import ComplianceModel, Load, Problem, Settings, lbracket, mbb, run
-from designs.stress_limit import StressLimit, thresholded_stress
+from designs.stress import StressConstraint, thresholded_stress
 from torchfem.errors import TorchFEMError
 
 N = 30
@@ -32,7 +32,7 @@ def design_stress(problem: Problem, density) -> tuple[float, float]:
     only, so a filter-free domain at x = x_phys measures it) and its thresholded stress."""
     domain = ComplianceModel(problem.replace(filter="none", sigma_allow=None))
     x_phys = torch.as_tensor(density.reshape(-1))
-    relaxed = StressLimit(domain, 1.0).max_stress(domain.design(x_phys))
+    relaxed = StressConstraint(domain, 1.0).max_stress(domain.design(x_phys))
     return relaxed, thresholded_stress(domain, x_phys)["max_von_mises"]
 
 
@@ -105,7 +105,7 @@ def test_ks_epsilon_gcmma_and_several_load_cases_run():
     res = run(p, QUIET)
     assert len(res.history["max_stress"]) == 6 and len(res.history["case_compliance"]) == 6
     domain = ComplianceModel(p)
-    limit = StressLimit(domain, 2.0, method="ks", rho=30.0, relaxation="epsilon")
+    limit = StressConstraint(domain, 2.0, method="ks", rho=30.0, relaxation="epsilon")
     assert limit.measure(domain.initial()).shape == (2 * domain.mesh.n_cells,)
     assert res.summary()["max_stress"] > 0
 

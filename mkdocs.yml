@@ -60,6 +60,8 @@ nav:
       - Appearance by exemplar: appearance.md
       - Frequencies: frequency.md
       - Mass properties: mass.md
+      - Stress constraints: stress.md
+      - Strength of thin walls: strength.md
   - Fabrication: fabrication.md
   - Verification: verification.md
   - Performance: performance.md

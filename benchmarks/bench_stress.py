@@ -62,6 +62,7 @@ def full_run(nelx: int, label: str) -> dict:
         "max_von_mises_thresholded": round(s["max_von_mises_thresholded"], 2),
         "corrections": s["corrections"],
         "converged": s["converged"],
+        "thresholded_within_limit": s["thresholded_within_limit"],
         "paper_volume": paper[0],
         "paper_iterations": paper[1],
         "paper_time_s": paper[2],

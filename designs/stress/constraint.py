@@ -27,8 +27,14 @@ __all__ = ["StressConstraint", "stress_limit"]
 
 
 class StressConstraint:
-    """The solid von Mises stress at the cells' centroids, relaxed by η(ρ), aggregated and
-    normalized towards its true maximum, as one constraint ``g ≤ 0``.
+    """The solid von Mises stress at the cells' centroids, relaxed by η(ρ), aggregated over
+    the cells and the load cases and normalized towards its true maximum, as one constraint
+    ``g ≤ 0``.
+
+    Call it with the design variables ``x`` (n_vars,): it solves ``K(x) u = f(x)`` with
+    autograd (the gradient comes from one adjoint solve) and returns ``g`` (scalar). Call
+    :meth:`update` once per iteration, after the optimizer's step; ``last`` holds the largest
+    relaxed stress ``max_stress`` (model units) and ``max_stress_ratio`` of the last call.
 
     Parameters
     ----------
@@ -39,11 +45,6 @@ class StressConstraint:
     relaxation, q, eps : η(ρ): ``"stiffness"`` (E(ρ)/E0), ``"qp"`` or ``"epsilon"`` (see
         :func:`torchfem.stress.relaxation`).
     alpha : damping of the adaptive normalization.
-
-    Call it with the design variables ``x`` (n_vars,): it solves ``K(x) u = f(x)`` with
-    autograd (the gradient comes from one adjoint solve) and returns ``g`` (scalar). Call
-    :meth:`update` once per iteration, after the optimizer's step; ``last`` holds the largest
-    relaxed stress ``max_stress`` (model units) and ``max_stress_ratio`` of the last call.
 
     Example
     -------

@@ -93,7 +93,8 @@ class Problem(Config):
     corrections : when, with β at beta_max, the thresholded design's stress exceeds σ_lim (1 +
         tol_threshold), lower the limits of the cells where it does by their excess (see
         :meth:`~designs.stress.StressModel.correct`) and continue for ``correction_steps``
-        steps, at most this many times (0: report the excess only).
+        steps, at most this many times (0, the default: report the excess only; see
+        docs/stress.md for what a correction costs).
     correction_steps : steps after each correction.
     tol_threshold : the thresholded design's allowed excess over σ_lim.
     """
@@ -139,7 +140,7 @@ class Problem(Config):
     tol: NonNegativeFloat = 0.002
     tol_stress: NonNegativeFloat = 0.003
     threshold: UnitInterval = 0.5
-    corrections: Annotated[int, Field(ge=0, le=20)] = 4
+    corrections: Annotated[int, Field(ge=0, le=20)] = 0
     correction_steps: Annotated[int, Field(ge=1, le=1000)] = 10
     tol_threshold: NonNegativeFloat = 0.01
 
@@ -198,8 +199,9 @@ class Settings(Config):
     Attributes
     ----------
     backend : linear solver: ``"auto"``, or one of ``torchfem.linalg.backend_names()``.
-    checkpoint_every : save OUT/checkpoint.pt every this many steps (0: only when stopped by
-        SIGINT/SIGTERM, and at the end); needs an output directory.
+    checkpoint_every : save OUT/checkpoint.pt after each step whose MMA iteration count is a
+        multiple of this (0: only when stopped by SIGINT/SIGTERM, and at the end); needs an
+        output directory.
     progress : show a progress bar on stderr.
     plot : write design.png and stress.png into the output directory.
     max_memory : refuse a problem whose estimated peak memory exceeds this (bytes, or a size

@@ -34,7 +34,9 @@ class StressResult:
         ``beta``.
     steps, iterations, converged : steps and MMA iterations done; whether the design
         settled (mean change ≤ tol, relaxed stress ≤ (1 + tol_stress) times the limit, β at
-        its maximum) and its thresholded design is within (1 + tol_threshold) σ_lim.
+        its maximum).
+    thresholded_within_limit : whether the thresholded design's stress is within (1 +
+        tol_threshold) σ_lim.
     corrections : one entry per lowering of local limits (see
         :meth:`~designs.stress.StressModel.correct`): the thresholded design's
         ``max_von_mises_thresholded`` that called for it, the relaxed design's
@@ -46,7 +48,7 @@ class StressResult:
     anchors, outside : grid-shaped bool: cells touching a support or a load; cells outside
         the domain.
     cell_size, origin : (dim,) model units.
-    resumed_from : the checkpoint's step when the run resumed, else None.
+    resumed_from : the checkpoint's MMA iteration when the run resumed, else None.
     path, files : the result directory and its files, when ``out`` was given.
     """
 
@@ -65,6 +67,7 @@ class StressResult:
     steps: int
     iterations: int
     converged: bool
+    thresholded_within_limit: bool
     corrections: list
     lowest_limit: float
     timings: dict
@@ -79,14 +82,15 @@ class StressResult:
     def summary(self) -> dict:
         """Final scalars: ``volume_fraction``, ``max_von_mises`` (relaxed design),
         ``max_von_mises_thresholded`` (fresh solve of the thresholded design),
-        ``volume_fraction_thresholded``, ``sigma_allow``, ``lowest_limit`` and
-        ``corrections`` (see the attributes), ``compliance``, ``iterations``,
-        ``converged``, ``time_s``."""
+        ``volume_fraction_thresholded``, ``thresholded_within_limit``, ``sigma_allow``,
+        ``lowest_limit`` and ``corrections`` (see the attributes), ``compliance``,
+        ``iterations``, ``converged``, ``time_s``."""
         return {
             "volume_fraction": self.volume_fraction,
             "max_von_mises": self.max_von_mises,
             "max_von_mises_thresholded": self.max_von_mises_thresholded,
             "volume_fraction_thresholded": self.volume_fraction_thresholded,
+            "thresholded_within_limit": self.thresholded_within_limit,
             "sigma_allow": self.problem.sigma_allow,
             "lowest_limit": self.lowest_limit,
             "corrections": len(self.corrections),

@@ -212,7 +212,8 @@ def run(
             functions.after_step()
             if run_state["steps"] % p.beta_every == 0:
                 model.projection.beta = min(model.projection.beta + p.beta_step, p.beta_max)
-            ckpt.step(run_state["steps"], snapshot, last=done or run_state["steps"] == max_steps)
+            last = done or run_state["steps"] == max_steps
+            ckpt.step(run_state["iterations"], snapshot, last=last)
         return done
 
     total = (p.max_steps + p.corrections * p.correction_steps) * p.mma_per_step
@@ -249,7 +250,7 @@ def _result(model, x, settings, run_state, ckpt) -> StressResult:
         ratio, eta = model.stress_ratios(state)
         relaxed[model.stressed] = eta * ratio * p.sigma_allow
     check = model.thresholded(x_phys, p.threshold)
-    valid = check["max_von_mises"] <= p.sigma_allow * (1 + p.tol_threshold)
+    within = check["max_von_mises"] <= p.sigma_allow * (1 + p.tol_threshold)
     shape = tuple(p.shape)
     grid = lambda t: t.detach().cpu().numpy().reshape(shape)  # noqa: E731
     timings = {"total_s": ckpt.elapsed, "per_iteration_s": ckpt.elapsed / max(it, 1)}
@@ -268,7 +269,8 @@ def _result(model, x, settings, run_state, ckpt) -> StressResult:
         history=run_state["history"],
         steps=run_state["steps"],
         iterations=it,
-        converged=run_state["settled"] and valid,
+        converged=run_state["settled"],
+        thresholded_within_limit=within,
         corrections=run_state["corrections"],
         lowest_limit=float(model.sigma_limit[model.stressed].min()),
         timings=timings,

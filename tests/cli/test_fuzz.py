@@ -141,6 +141,25 @@ def cases(paths) -> dict:
             "fresh",
             0.1,
         ),  # fmt: skip
+        "run stress": (
+            [
+                "run",
+                "stress",
+                "--nelx",
+                "10",
+                "--max-steps",
+                "1",
+                "--mma-per-step",
+                "2",
+                "--corrections",
+                "0",
+                "--no-plot",
+            ],
+            ("--json", "--out"),
+            60.0,
+            "fresh",
+            0.1,
+        ),  # fmt: skip
         "export": (["export", results, "--svg", "part.svg"], ("--json",), 120.0, None, 0.1),
         "render": (["render", results, "--png", "view.png"], ("--json",), 60.0, None, 0.1),
         "demo": (["demo"], ("--json", "--out"), 30.0, "bad", 0.5),
@@ -156,6 +175,7 @@ READERS = (
     "designs.appearance",
     "designs.frequency",
     "designs.mass",
+    "designs.stress",
 )
 
 
@@ -205,6 +225,7 @@ def paths(tmp_path_factory):
         "run appearance",
         "run frequency",
         "run mass",
+        "run stress",
         "export",
         "render",
         "demo",
@@ -276,6 +297,10 @@ def valid_table(module) -> dict:
             "load_cases": [{"force_vertices": end, "force": [0, 0, -1.0], "target_vertices": end}],
             "ground_truth": {"E": [3.0, 3.0, 1.0, 1.0]},
         }
+    elif module == "designs.stress":
+        from designs.stress import lbracket
+
+        table = lbracket(10).to_dict()
     else:  # frequency and mass: every key has a default
         table = {}
     return {k: v for k, v in table.items() if v is not None}  # TOML has no null

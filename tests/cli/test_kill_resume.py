@@ -45,6 +45,8 @@ CASES = {
     # Table 4's squat top hollowed to spin: 15 outer iterations of BFGS in subspaces, the
     # curvature carried from one basis to the next
     "mass": (["mass", "--objective", "spin", "--shape", "top"], 3),
+    # PolyStress's L-bracket, 12 steps of 5 MMA iterations and one multiplier update each
+    "stress": (["stress", "--nelx", "30", "--max-steps", "12", "--corrections", "0"], 3),
 }
 
 ENV = {**os.environ, "OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}

@@ -10,7 +10,6 @@ import torch
 import trimesh
 from helpers import usage_error
 
-import cli.main
 from cli.main import main
 from designs.strength import Problem, Settings, StrengthProperties, build, run, tube
 
@@ -19,13 +18,6 @@ CANTILEVER = {
     "support_box": [-1.0, -11.0, -11.0, R, 11.0, 11.0],  # the cap at x = 0, clamped
     "load_box": [L - R, -11.0, -11.0, L + 1, 11.0, 11.0],  # the cap at x = L, loaded
 }
-
-
-@pytest.fixture(autouse=True)
-def _strength_command(monkeypatch):
-    """``torchfem run strength`` whether or not cli.main lists it yet."""
-    if "cli.run_strength" not in cli.main.RUNNERS:
-        monkeypatch.setattr(cli.main, "RUNNERS", (*cli.main.RUNNERS, "cli.run_strength"))
 
 
 def _polygon_inertia(r: float, n: int) -> float:

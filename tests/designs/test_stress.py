@@ -23,20 +23,28 @@ def bracket():
     return run(lbracket(48), QUIET)
 
 
-def test_lbracket_reaches_polystress_volume_within_the_limit(bracket):
+def test_lbracket_reaches_polystress_volume_at_the_limit(bracket):
+    """PolyStress's own criterion, on the relaxed design: every cell within 1 % of the limit, at
+    their volume (within 5 % here: 48 cells per side, not 280). The thresholded design's stress
+    (a fresh solve) is reported beside it, and held to what it is now."""
     s = bracket.summary()
-    # PolyStress's own criterion, on the relaxed design before any correction: every cell
-    # within 1 % of the limit, at their volume (5 % here: 48 cells per side, not 280)
-    first = bracket.corrections[0]
-    assert first["max_stress_ratio"] <= 1.01
-    assert abs(first["volume_fraction"] - POLYSTRESS_VOLUME) <= 0.05 * POLYSTRESS_VOLUME
-    # the honest check: the thresholded design, solved afresh, after the local corrections
-    assert s["max_von_mises_thresholded"] <= 1.02 * 100.0
-    assert s["max_von_mises_thresholded"] < bracket.corrections[0]["max_von_mises_thresholded"]
-    assert s["volume_fraction_thresholded"] <= 1.1 * POLYSTRESS_VOLUME
-    assert s["max_von_mises"] <= 100.0 * (1 + 0.01)
-    # nothing in the cut-out
+    assert s["max_von_mises"] <= 101.0
+    assert abs(s["volume_fraction"] - POLYSTRESS_VOLUME) <= 0.05 * POLYSTRESS_VOLUME
+    assert abs(s["volume_fraction_thresholded"] - s["volume_fraction"]) < 0.02
+    assert s["max_von_mises_thresholded"] <= 112.0
+    assert s["corrections"] == 0 and s["lowest_limit"] == 100.0
     assert float(np.nanmax(np.where(bracket.outside, bracket.density, 0.0))) == 0.0
+
+
+def test_corrections_bring_the_thresholded_design_to_the_limit(bracket):
+    """Lowering the limits where the thresholded design is over σ_lim brings it to within 2 %
+    of the limit, for about 8 % more volume at this size."""
+    corrected = run(lbracket(48, corrections=4), QUIET)
+    s = corrected.summary()
+    assert s["max_von_mises_thresholded"] <= 1.02 * 100.0
+    assert s["max_von_mises_thresholded"] < bracket.max_von_mises_thresholded
+    assert s["volume_fraction_thresholded"] <= 1.1 * POLYSTRESS_VOLUME
+    assert 0 < len(corrected.corrections) <= 4 and s["lowest_limit"] < 100.0
 
 
 def test_aggregate_gradient_matches_finite_differences():
@@ -68,7 +76,7 @@ def test_aggregate_gradient_matches_finite_differences():
 def stiffest():
     """The stiffest L-bracket at 35 % volume, no stress limit (an aggregate far above it)."""
     problem = lbracket(40, formulation="compliance", volfrac=0.35, method="pnorm",
-                       sigma_allow=1e6, max_steps=40, corrections=0)  # fmt: skip
+                       sigma_allow=1e6, max_steps=40)  # fmt: skip
     return run(problem, QUIET)
 
 
@@ -77,25 +85,26 @@ def test_a_stress_limit_removes_the_corner_peak(stiffest):
     under that peak, the thresholded design (a fresh solve) stays within 1 % of the limit at the
     same volume."""
     limit = 0.8 * stiffest.max_von_mises_thresholded
-    common = dict(formulation="compliance", volfrac=0.35, method="pnorm", max_steps=40)
+    common = dict(formulation="compliance", volfrac=0.35, method="pnorm", max_steps=40,
+                  corrections=4)  # fmt: skip
     limited = run(lbracket(40, sigma_allow=limit, **common), QUIET)
     assert limited.max_von_mises_thresholded <= 1.01 * limit
     assert abs(limited.volume_fraction - 0.35) < 0.01
 
 
 def test_3d_lbracket_runs_on_the_grid():
-    result = run(lbracket(12, nelz=3, max_steps=2, corrections=0), QUIET)
+    result = run(lbracket(12, nelz=3, max_steps=2), QUIET)
     assert result.density.shape == (12, 12, 3) and result.iterations == 10
     assert np.isfinite(result.max_von_mises) and result.max_von_mises_thresholded > 0
 
 
 def test_resume_repeats_an_uninterrupted_run(tmp_path):
-    problem = lbracket(16, max_steps=6, corrections=0)
+    problem = lbracket(16, max_steps=6)
     straight = run(problem, QUIET)
     settings = Settings(progress=False, plot=False, checkpoint_every=1)
     run(problem.replace(max_steps=3), settings, out=tmp_path)
     resumed = run(problem, settings, out=tmp_path, resume=True)
-    assert resumed.resumed_from == 3
+    assert resumed.resumed_from == 15  # three steps of five MMA iterations
     np.testing.assert_array_equal(resumed.density, straight.density)
     assert resumed.history == straight.history
 
@@ -113,7 +122,7 @@ def test_problem_errors():
 
 def test_cli_json_and_toml(tmp_path, capsys):
     toml = tmp_path / "p.toml"
-    toml.write_text('base = "lshape"\nnelx = 24\nmax_steps = 12\ncorrections = 0\n')
+    toml.write_text('base = "lshape"\nnelx = 24\nmax_steps = 12\n')
     argv = ["run", "stress", "--problem", str(toml), "--sigma-allow", "50", "--out"]
     assert main([*argv, str(tmp_path / "out"), "--json", "--no-progress"]) == 0
     report = json.loads(capsys.readouterr().out)

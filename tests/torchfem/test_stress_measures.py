@@ -83,7 +83,7 @@ def test_augmented_lagrangian_closed_form_and_update():
     al.lam = torch.tensor([0.0, 1.0, 0.5, 3.0], dtype=D)
     h = torch.maximum(g.detach(), -al.lam / 10)
     expected = float((al.lam * h + 5 * h**2).sum() / 4)
-    assert abs(float(al(g)) - expected) < 1e-14
+    assert abs(float(al(g).detach()) - expected) < 1e-14
     (dg,) = torch.autograd.grad(al(g), g)
     active = g.detach() >= -al.lam / 10
     torch.testing.assert_close(dg, torch.where(active, (al.lam + 10 * h) / 4, 0 * h))

@@ -1,6 +1,7 @@
 """Stress-based topology optimization: the least volume under a stress limit (PolyStress's
-local constraints by an augmented Lagrangian), and the least compliance under a stress limit
-(local constraints, or a p-norm / KS aggregate with adaptive normalization).
+local constraints by an augmented Lagrangian), the least maximum stress at a volume (bisection
+on that limit), and the least compliance under a stress limit (local constraints, or a p-norm /
+KS aggregate with adaptive normalization).
 
 ``run(problem, settings) -> StressResult``; built-in problems ``lbracket`` (PolyStress) and
 ``lshape`` (2D, and 3D with ``nelz``); problems load from TOML with :meth:`Problem.from_toml`.

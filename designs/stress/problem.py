@@ -33,10 +33,13 @@ from ..config import (
 class Problem(Config):
     """A stress-based topology optimization problem on a structured grid.
 
-    Two formulations share the fields (``formulation``):
+    Three formulations share the fields (``formulation``):
 
     * ``"volume"``: the least volume whose stress stays under ``sigma_allow`` everywhere
       (PolyStress, Giraldo-Londoño & Paulino 2021), with local constraints;
+    * ``"stress"``: the least maximum stress at the volume ``volfrac``, by bisection on the
+      limit of the volume formulation (:mod:`designs.stress.minmax`; ``sigma_allow`` is the
+      first guess);
     * ``"compliance"``: the least compliance at ``volfrac`` with the stress under
       ``sigma_allow``.
 
@@ -72,10 +75,13 @@ class Problem(Config):
     eta : the projection's threshold.
     start : the initial density of every design cell (PolyStress: 0.5); the ``"compliance"``
         formulation starts at ``volfrac``.
-    formulation : ``"volume"`` or ``"compliance"`` (see above).
+    formulation : ``"volume"``, ``"stress"`` or ``"compliance"`` (see above).
     method : ``"local-al"``, ``"pnorm"`` or ``"ks"``.
     sigma_allow : the stress limit σ_lim (MPa for the built-ins).
-    volfrac : the volume bound of the ``"compliance"`` formulation.
+    volfrac : the volume of the ``"stress"`` and ``"compliance"`` formulations.
+    bisection_runs : the ``"stress"`` formulation's cap on volume runs.
+    tol_volume : the ``"stress"`` formulation stops at a run whose volume is within this of
+        volfrac.
     relaxation : η(x): ``"stiffness"`` (the stiffness law E(ρ)/E0, PolyStress), ``"qp"``
         (ρ^q, Bruggi 2008) or ``"epsilon"`` (Cheng & Guo 1997).
     relaxation_q, relaxation_eps : q of ``"qp"``, ε of ``"epsilon"``.
@@ -121,10 +127,12 @@ class Problem(Config):
     beta_every: PositiveInt = 5
     eta: Annotated[float, Field(gt=0, lt=1)] = 0.5
     start: Annotated[float, Field(gt=0, le=1)] = 0.5
-    formulation: Literal["volume", "compliance"] = "volume"
+    formulation: Literal["volume", "stress", "compliance"] = "volume"
     method: Literal["local-al", "pnorm", "ks"] = "local-al"
     sigma_allow: PositiveFloat = 100.0
     volfrac: Fraction = 0.4
+    bisection_runs: Annotated[int, Field(ge=1, le=30)] = 8
+    tol_volume: Annotated[float, Field(gt=0, lt=1)] = 0.005
     relaxation: Literal["stiffness", "qp", "epsilon"] = "stiffness"
     relaxation_q: Annotated[float, Field(gt=0, le=1)] = 0.5
     relaxation_eps: Annotated[float, Field(gt=0, lt=1)] = 0.2
@@ -154,7 +162,7 @@ class Problem(Config):
             (self.beta_start <= self.beta_max, "need beta_start <= beta_max"),
             (self.mu0 <= self.mu_max, f"need mu0 <= mu_max, got {self.mu0}, {self.mu_max}"),
             (
-                not (self.formulation == "volume" and self.method != "local-al"),
+                not (self.formulation != "compliance" and self.method != "local-al"),
                 f"method {self.method!r} needs formulation 'compliance': beside the volume alone "
                 "an aggregated relaxed stress is met by void; use method 'local-al'",
             ),

@@ -146,6 +146,12 @@ def run(
     """
     settings = Settings() if settings is None else settings
     p = problem
+    if p.formulation == "stress":
+        from .minmax import minimize_max_stress
+
+        return minimize_max_stress(
+            p, settings, out=out, resume=resume, callback=callback, device=device
+        )
     out = output_dir(out)
     identity = {k: v for k, v in p.to_dict().items() if k != "max_steps"}
     ckpt = Checkpoints(out, every=settings.checkpoint_every, resume=resume, identity=identity)

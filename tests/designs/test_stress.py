@@ -92,6 +92,32 @@ def test_a_stress_limit_removes_the_corner_peak(stiffest):
     assert abs(limited.volume_fraction - 0.35) < 0.01
 
 
+def test_least_maximum_stress_at_a_volume(stiffest):
+    """At the stiffest design's volume, the least maximum stress (bisection on the volume
+    formulation's limit) removes the corner's peak: its thresholded stress is well under the
+    stiffest design's."""
+    strong = run(lbracket(40, formulation="stress", volfrac=0.35), QUIET)
+    assert abs(strong.volume_fraction - 0.35) <= 0.005
+    assert strong.max_von_mises <= 1.01 * strong.problem.sigma_allow
+    assert strong.max_von_mises_thresholded < 0.85 * stiffest.max_von_mises_thresholded
+    assert strong.problem.formulation == "stress" and strong.history["bisection"]
+
+
+def test_bisection_brackets_the_volume(tmp_path):
+    """From a first guess far off, the limit is bracketed by factors of two and bisected; the
+    trials' volumes fall as the limit grows, and the pick is the least limit within volfrac."""
+    problem = lbracket(24, formulation="stress", volfrac=0.3, sigma_allow=400.0,
+                       bisection_runs=5, max_steps=40)  # fmt: skip
+    result = run(problem, QUIET, out=tmp_path)
+    trials = result.history["bisection"]
+    assert trials[0]["sigma_allow"] == 400.0 and trials[1]["sigma_allow"] == 200.0
+    by_sigma = sorted(trials, key=lambda t: t["sigma_allow"])
+    assert by_sigma[0]["volume_fraction"] > by_sigma[-1]["volume_fraction"]
+    fits = [t for t in trials if t["volume_fraction"] <= 0.3 + 0.005]
+    assert result.problem.sigma_allow == min(t["sigma_allow"] for t in fits)
+    assert (tmp_path / "result.json").is_file()
+
+
 def test_3d_lbracket_runs_on_the_grid():
     result = run(lbracket(12, nelz=3, max_steps=2), QUIET)
     assert result.density.shape == (12, 12, 3) and result.iterations == 10
@@ -112,6 +138,8 @@ def test_resume_repeats_an_uninterrupted_run(tmp_path):
 def test_problem_errors():
     with pytest.raises(TorchFEMError, match="met by void"):
         lbracket(16, method="pnorm")
+    with pytest.raises(TorchFEMError, match="met by void"):
+        lbracket(16, formulation="stress", method="ks")
     with pytest.raises(TorchFEMError, match="sigma_allow"):
         lbracket(16, sigma_allow=-1.0)
     with pytest.raises(TorchFEMError, match="nelx"):

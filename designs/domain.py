@@ -334,7 +334,9 @@ class DesignDomain:
         (a cell outside is no material at all, not the soft void that keeps K regular: its
         nodes are clamped, and void would tie the domain's edges to them)."""
         E = interpolate(self.interpolation, x_fe, **self.law)
-        return E if self.n_inside == len(E) else torch.where(self.inside, E, 0.0)
+        if self.n_inside == self.mesh.n_cells or E.shape != self.inside.shape:
+            return E  # no outside cells, or not a field of every cell (a law evaluated alone)
+        return torch.where(self.inside, E, 0.0)
 
     def forces(self, x_fe: torch.Tensor) -> torch.Tensor:
         """Loads (n_cases, n_dofs): the external ones plus the self-weight of ``x_fe``."""

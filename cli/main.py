@@ -15,7 +15,7 @@ import os
 import sys
 import warnings
 
-COMMANDS = ("cli.info", "cli.verify", "cli.demo", "cli.export", "cli.render")
+COMMANDS = ("cli.info", "cli.verify", "cli.demo", "cli.export", "cli.render", "cli.homogenize")
 RUNNERS: tuple[str, ...] = (
     "cli.run_material",
     "cli.run_compliance",

@@ -85,8 +85,8 @@ class Assembler:
         not built when ``Ke`` requires grad or the map would exceed :attr:`SCALE_MAP_ENTRIES`
         entries; the scatter gives the same values to round-off.
 
-        Example
-        -------
+        Examples
+        --------
         >>> import torch
         >>> from torchfem import Elasticity, Mesh, Grid
         >>> g = Grid((2, 1))

@@ -59,8 +59,8 @@ class BoundaryConditions:
             axis in ``dofs`` (n_axes,), or one per node and axis (n_selected, n_axes). May
             carry gradients. A dof fixed again takes the later value.
 
-        Example
-        -------
+        Examples
+        --------
         >>> from torchfem import Elasticity, Grid
         >>> model = Elasticity(Grid((4, 1))).fix(box=([0, 0], [0, 1]))
         >>> _ = model.fix(box=([4, 0], [4, 1]), dofs="x", value=0.01)   # pull the end 0.01
@@ -116,8 +116,8 @@ class BoundaryConditions:
             n selected nodes gets ``force / n`` (a distributed load of known resultant).
         case : load case number (0, 1, …).
 
-        Example
-        -------
+        Examples
+        --------
         >>> from torchfem import Elasticity, Grid
         >>> model = Elasticity(Grid((4, 2)))
         >>> _ = model.add_force(box=([4, 0], [4, 2]), force=[0.0, -3.0], total=True)
@@ -168,8 +168,8 @@ class BoundaryConditions:
         may carry gradients. The normals and areas are those of the node coordinates of each
         solve (follower loads), so ``Elasticity.solve(nodes=...)`` differentiates them too.
 
-        Example
-        -------
+        Examples
+        --------
         >>> import torch
         >>> from torchfem import Elasticity, Grid
         >>> model = Elasticity(Grid((2, 2)))

@@ -40,8 +40,8 @@ class Elasticity(BoundaryConditions):
     plane : ``"stress"`` or ``"strain"`` for 2D meshes.
     backend : solver backend name or ``"auto"`` (see :func:`torchfem.linalg.available_backends`).
 
-    Example
-    -------
+    Examples
+    --------
     >>> import torch
     >>> from torchfem import Elasticity, Grid
     >>> model = Elasticity(Grid((4, 2)))

@@ -8,8 +8,8 @@ constraint mapping of Musialski et al. 2016 (§5.3) that keeps the field inside 
 by construction, so an optimizer of the coefficients needs no bound constraints. Both serve
 every design that moves an offset surface (bars, bells, hollowed shapes).
 
-Example
--------
+Examples
+--------
 >>> import numpy as np
 >>> from torchfem.harmonics import manifold_harmonics
 >>> x, y = np.meshgrid(np.linspace(0, 1, 6), np.linspace(0, 1, 6))

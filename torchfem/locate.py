@@ -5,8 +5,8 @@ Candidate cells come from bounding boxes (in chunks of points, so memory stays b
 x(ξ) = Σ N_a(ξ) x_a is inverted by Newton's method on all candidates at once, and a point takes
 the candidate whose ξ lies inside the reference cell (the nearest, within a tolerance).
 
-Example
--------
+Examples
+--------
 >>> import torch
 >>> from torchfem import Grid
 >>> from torchfem.locate import locate_points

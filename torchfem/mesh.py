@@ -29,8 +29,8 @@ class Mesh:
     validate : check indices, unused nodes and inverted or degenerate cells (raises
         :class:`TorchFEMError`).
 
-    Example
-    -------
+    Examples
+    --------
     >>> import torch
     >>> m = Mesh(torch.tensor([[0., 0.], [1, 0], [1, 1], [0, 1]]), torch.tensor([[0, 1, 2, 3]]))
     >>> m.cell_type, m.n_dofs
@@ -242,8 +242,8 @@ class Grid(Mesh):
     field reshapes to ``grid.shape`` and a per-node field to ``grid.node_shape``, indexed
     ``[ix, iy(, iz)]``. All cells share one element matrix, which fast paths use.
 
-    Example
-    -------
+    Examples
+    --------
     >>> g = Grid((4, 2), cell_size=0.5)
     >>> g.n_nodes, g.n_cells, g.node_shape
     (15, 8, (5, 3))

@@ -5,8 +5,8 @@ Each function returns a new :class:`~torchfem.Mesh`. The corner nodes keep their
 mid-edge nodes are appended after them), and node coordinates stay torch tensors computed from the
 input's, so gradients with respect to them flow through the conversion.
 
-Example
--------
+Examples
+--------
 >>> from torchfem import Grid
 >>> from torchfem.mesh_tools import hex_to_tetra
 >>> tets = hex_to_tetra(Grid((2, 1, 1)), order=2)

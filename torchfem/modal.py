@@ -94,8 +94,8 @@ class Modal:
         thickness and fixed dofs define the structure. Loads are ignored. Dofs fixed later on the
         model are picked up at the next :meth:`modes` call.
 
-    Example
-    -------
+    Examples
+    --------
     >>> from torchfem import Elasticity, Grid, Isotropic, Modal
     >>> beam = Elasticity(Grid((20, 2, 2), cell_size=0.5), Isotropic(E=1000.0, nu=0.3))
     >>> modes = Modal(beam).modes(4)       # free-free: 6 rigid-body modes skipped

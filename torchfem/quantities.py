@@ -161,8 +161,8 @@ def surface_mass_properties(vertices, faces, density=1.0, *, check: bool = True)
     dict with ``volume`` (scalar), ``mass`` (scalar), ``center`` (3,), ``inertia`` (3, 3) about
     the centre of mass, and ``area`` (scalar) — the keys of :func:`mass_properties`, plus area.
 
-    Example
-    -------
+    Examples
+    --------
     >>> import torch
     >>> x = torch.tensor([[0., 0, 0], [1, 0, 0], [0, 1, 0], [0, 0, 1]])
     >>> f = torch.tensor([[0, 2, 1], [0, 1, 3], [1, 2, 3], [0, 3, 2]])

@@ -16,8 +16,8 @@ designs and failure criteria read them. Three recoveries to nodes, from per-cell
 :func:`interpolate_at` evaluates a nodal field at arbitrary points (the cell that contains each
 point, the inverse isoparametric map, the shape functions).
 
-Example
--------
+Examples
+--------
 >>> import torch
 >>> from torchfem import Elasticity, Grid
 >>> from torchfem.recovery import extrapolate_to_nodes

@@ -28,8 +28,8 @@ class Solution:
     backend that ran (what ``"auto"`` chose), and for iterative backends the CG iterations and
     the final relative residual ‖f − K u‖ / ‖f‖ on the free dofs.
 
-    Example
-    -------
+    Examples
+    --------
     >>> import torch
     >>> from torchfem import Elasticity, Grid
     >>> model = Elasticity(Grid((4, 2))).fix(box=([0, 0], [0, 2]))
@@ -137,8 +137,8 @@ class Solution:
         functions of the cell that contains each point. Differentiable like :meth:`stress`
         (and in ``points``); points outside the mesh raise :class:`TorchFEMError`.
 
-        Example
-        -------
+        Examples
+        --------
         >>> import torch
         >>> from torchfem import Elasticity, Grid
         >>> model = Elasticity(Grid((4, 2))).fix(box=([0, 0], [0, 2]), dofs="x")

@@ -15,8 +15,8 @@ an optimizer sees them as
 Every function is plain torch and differentiable; the von Mises and J2 invariants are
 :func:`torchfem.quantities.von_mises` and :func:`j2`.
 
-Example
--------
+Examples
+--------
 >>> import torch
 >>> x = torch.tensor([1.0, 0.5, 0.0], dtype=torch.float64)
 >>> sigma = torch.tensor([90.0, 120.0, 300.0], dtype=torch.float64)   # solid von Mises, MPa
@@ -109,8 +109,8 @@ class AdaptiveNormalization:
     constant within an iteration, so the gradient is that of the aggregate times ``c``; it is
     piecewise constant and the design converges as ``c`` does.
 
-    Example
-    -------
+    Examples
+    --------
     >>> n = AdaptiveNormalization(alpha=0.5)
     >>> round(n.update(max_value=1.2, aggregate=1.5), 6)      # the first ratio
     0.8
@@ -159,8 +159,8 @@ class AugmentedLagrangian:
     n : number of constraints.
     mu0, mu_max, alpha : the penalty's start, cap and growth factor (PolyStress: 10, 10⁴, 1.1).
 
-    Example
-    -------
+    Examples
+    --------
     >>> al = AugmentedLagrangian(2, mu0=10.0)
     >>> g = torch.tensor([0.5, -1.0], dtype=torch.float64)
     >>> round(float(al(g)), 4), al.update(g).tolist()

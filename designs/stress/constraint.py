@@ -46,8 +46,8 @@ class StressConstraint:
         :func:`torchfem.stress.relaxation`).
     alpha : damping of the adaptive normalization.
 
-    Example
-    -------
+    Examples
+    --------
     >>> from designs.compliance import ComplianceModel, mbb
     >>> domain = ComplianceModel(mbb(12, 4, filter="density"))
     >>> limit = StressConstraint(domain, sigma_allow=2.0)

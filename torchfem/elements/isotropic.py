@@ -15,8 +15,8 @@ zero and its gradient is the eigenvalue's, ∂λ/∂x = uᵀ(∂K/∂x − λ �
 perturbation, M-orthonormal u), through a graph of a few tensors per cell instead of the
 (n_cells, n_dofs, n_dofs) element matrices.
 
-Example
--------
+Examples
+--------
 >>> import torch
 >>> from torchfem.elements import Hexa8
 >>> from torchfem.elements.isotropic import isotropic_stiffness

@@ -51,8 +51,8 @@ def once_differentiable(backward):
     gradient back to the inputs and ``torch.autograd.grad(g, x)`` runs it too (torch's own
     decorator attaches fresh leaves, which ``autograd.grad`` never reaches).
 
-    Example
-    -------
+    Examples
+    --------
     >>> import torch
     >>> class Cube(torch.autograd.Function):
     ...     @staticmethod

@@ -169,8 +169,8 @@ def eigsh(
     the whole cluster (sum, mean, :func:`cluster_means`); a backward pass through one member
     raises :class:`ClusterGradientError`. Request enough eigenpairs to contain whole clusters.
 
-    Example
-    -------
+    Examples
+    --------
     >>> import torch
     >>> from torchfem.linalg import SparsePattern, eigsh
     >>> crow, col = torch.tensor([0, 2, 4]), torch.tensor([0, 1, 0, 1])
@@ -275,8 +275,8 @@ def eigenvalue_clusters(
     λ_{i+1} − λ_i ≤ rtol · max(|λ_i|, |λ_{i+1}|) + atol (a chain of such neighbours is one
     cluster). ``atol`` matters only near zero (rigid-body modes).
 
-    Example
-    -------
+    Examples
+    --------
     >>> import torch
     >>> eigenvalue_clusters(torch.tensor([1.0, 2.0, 2.0 + 1e-9, 3.0]))
     ((1, 2),)

@@ -200,8 +200,8 @@ def estimate_memory(
         interpreter's own memory) on 10k-650k unknowns; a direct factor's fill is extrapolated
         from nested dissection beyond.
 
-    Example
-    -------
+    Examples
+    --------
     >>> from torchfem.linalg import estimate_memory
     >>> est = estimate_memory((200_000, 100_000))   # 4e10 unknowns: far beyond any machine
     >>> est.backend, est.total > 10 * 2**40

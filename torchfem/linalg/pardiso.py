@@ -169,8 +169,8 @@ class PardisoCholesky:
     n : unknowns. ``factorizations`` : numeric factorizations so far.
     timings : cumulated wall seconds of ``analysis``, ``factor`` and ``solve``.
 
-    Example
-    -------
+    Examples
+    --------
     >>> import numpy as np, scipy.sparse as sp
     >>> A = sp.csr_matrix(np.array([[4.0, 1.0], [0.0, 3.0]]))  # upper triangle of [[4,1],[1,3]]
     >>> chol = PardisoCholesky(A.indptr, A.indices)

@@ -102,8 +102,8 @@ def solve_ex(
         (``"auto"`` resolved), CG iterations and the final relative residual (None for direct
         backends).
 
-    Example
-    -------
+    Examples
+    --------
     >>> import torch
     >>> from torchfem.linalg import SparsePattern, solve_ex
     >>> crow, col = torch.tensor([0, 2, 4]), torch.tensor([0, 1, 0, 1])

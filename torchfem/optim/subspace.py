@@ -178,8 +178,8 @@ def minimize_properties(
     -------
     :class:`SubspaceResult`.
 
-    Example
-    -------
+    Examples
+    --------
     Two properties of five parameters, φ = (Σx², x₀ + x₁), to targets (1, 1):
 
     >>> phi = lambda x: torch.stack([(x * x).sum(), x[0] + x[1]])
@@ -222,8 +222,8 @@ class PropertyMinimizer:
     Parameters are those of :func:`minimize_properties`. Nothing is evaluated before the first
     :meth:`step` (which evaluates φ at ``x0``).
 
-    Example
-    -------
+    Examples
+    --------
     Three outer iterations, checkpointed after the first and continued by a new minimizer:
 
     >>> phi = lambda x: torch.stack([(x * x).sum(), x[0] + torch.sin(x[1])])

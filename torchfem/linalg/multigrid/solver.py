@@ -30,8 +30,8 @@ class GridMultigrid:
     cycle : ``"V"`` or ``"W"`` (two coarse corrections per level; fewer CG iterations on
         thin-walled high-contrast 2D designs, about the same time, see docs/performance.md).
 
-    Example
-    -------
+    Examples
+    --------
     >>> import torch
     >>> from torchfem import Elasticity, Grid
     >>> grid = Grid((8, 4, 4))

@@ -32,9 +32,11 @@ plugins:
             show_source: false
             members_order: source
             show_root_heading: true
-            # doctests under "Example" (singular) or under no heading render as pycon code
+            # doctests under "Example" (singular) or under no heading render as pycon code;
+            # "name : description" field entries keep their text in the Description column
             extensions:
               - docs/hooks/doctest_examples.py
+              - docs/hooks/numpy_fields.py
 # MathJax served by the site itself (assets/mathjax/, from the django-static-mathjax wheel)
 hooks:
   - docs/hooks/mathjax.py

@@ -225,6 +225,21 @@ def test_api_doctest_examples_are_code_blocks(dom):
     assert html.count('<span class="gp">&gt;&gt;&gt; </span>') > 50  # lexed as pycon: prompts
 
 
+def test_api_field_tables_put_descriptions_in_their_column(site):
+    """``name : description`` entries: the text lands in the Description column (numpydoc would
+    read it as the type), the type comes from the signature, and no Sphinx role shows raw."""
+    html = (site / "api" / "torchfem" / "index.html").read_text(encoding="utf-8")
+    start = html.index('id="torchfem.Elasticity"')
+    rows = re.findall(r'<tr class="doc-section-item">(.*?)</tr>', html[start:], flags=re.S)
+    cells = [
+        re.sub(r"<[^>]+>", "", c).strip() for c in re.findall(r"<td[^>]*>(.*?)</td>", rows[0], re.S)
+    ]
+    assert cells[:3] == ["mesh", "Mesh", "a Mesh or Grid."], cells
+    for page in ("api/torchfem", "api/designs", "api/fabrication"):
+        text = (site / page / "index.html").read_text(encoding="utf-8")
+        assert ":class:" not in text and ":func:" not in text, page
+
+
 def test_home_page_example_runs(site, dom):
     source = (ROOT / "docs/index.md").read_text(encoding="utf-8")
     blocks = re.findall(r"^```python\n(.*?)^```", source, flags=re.S | re.M)

@@ -54,6 +54,7 @@ nav:
       - Elements and meshes: elements.md
       - Stresses and loads: stresses.md
       - Modal analysis: modal.md
+      - Periodic homogenization: homogenization.md
       - Topology optimization toolkit: topopt.md
   - Designs:
       - The design domain: domain.md

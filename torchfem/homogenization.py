@@ -160,8 +160,8 @@ def homogenize(
     C : (nv, nv) or (b, nv, nv) with nv = 3 (2D) or 6 (3D), Voigt order (xx, yy, xy) or
         (xx, yy, zz, yz, xz, xy), engineering shear; in the modulus unit of ``E``.
 
-    Example
-    -------
+    Examples
+    --------
     >>> import torch
     >>> x = torch.zeros(8, 8, dtype=torch.float64)
     >>> x[:4] = 1.0                                  # two layers normal to x
@@ -346,8 +346,8 @@ def fit_symmetry(C, kind: str) -> SymmetryFit:
     SymmetryFit with the projection, its relative distance from ``C`` and its engineering
     constants. The norm is the tensor (Mandel) norm, in which the projection is orthogonal.
 
-    Example
-    -------
+    Examples
+    --------
     >>> from torchfem.materials import Isotropic
     >>> fit = fit_symmetry(Isotropic(2.0, 0.25).voigt(3)[0], "isotropic")
     >>> round(fit.constants["E"], 12), round(fit.constants["nu"], 12), fit.error < 1e-12
@@ -406,8 +406,8 @@ def symmetry_fits(C, tol: float = 1e-6) -> dict:
     ``"class"``: the most symmetric class within relative distance ``tol`` (``"anisotropic"``
     when none is).
 
-    Example
-    -------
+    Examples
+    --------
     >>> from torchfem.materials import Cubic
     >>> symmetry_fits(Cubic(1.0, 0.3, 0.2).voigt(3)[0])["class"]
     'cubic'

@@ -21,13 +21,13 @@ from ..config import (
     Config,
     Iterations,
     NonNegativeFloat,
-    NonNegativeInt,
     PoissonRatio,
     PositiveFloat,
     PositiveInt,
     load_toml,
     resolve_file,
 )
+from ..mass.problem import Settings as MassSettings
 from ..mass.problem import _is_file, _is_mesh, _short
 
 #: The built-in shapes (:mod:`designs.strength.shapes`).
@@ -160,12 +160,8 @@ class Problem(Config):
         return load_surface(self.shape)
 
 
-#: Settings that change neither the iterates nor the stopping rule's path.
-RESUMABLE = ("max_evals", "max_outer", "checkpoint_every", "progress")
-
-
 @dataclass(frozen=True)
-class Settings(Config):
+class Settings(MassSettings):
     """How a strength design runs (BFGS on the penalty objective).
 
     Attributes
@@ -183,18 +179,8 @@ class Settings(Config):
     progress : show a progress bar on stderr.
     """
 
-    subspace: bool = True
-    tau: Annotated[float, Field(gt=0, lt=1)] = 0.75
-    tol: PositiveFloat = 1e-4
-    gtol: NonNegativeFloat = 1e-12
     max_evals: Iterations = 200
     max_outer: Iterations = 100
-    checkpoint_every: NonNegativeInt = 1
-    progress: bool = True
-
-    def identity(self) -> dict:
-        """The settings a checkpoint must agree on (all but :data:`RESUMABLE`)."""
-        return {k: v for k, v in self.to_dict().items() if k not in RESUMABLE}
 
 
 __all__ = ["SHAPE_NAMES", "Problem", "Settings"]

@@ -15,9 +15,11 @@ import itertools
 import os
 from pathlib import Path
 
+import numpy as np
 import pytest
 from hypothesis import HealthCheck, Phase, given, seed, settings
 from hypothesis import strategies as st
+from PIL import Image
 
 from .fuzz import (
     bad_folders,
@@ -160,6 +162,30 @@ def cases(paths) -> dict:
             "fresh",
             0.1,
         ),  # fmt: skip
+        "homogenize": (
+            [
+                "homogenize",
+                st.sampled_from(
+                    [
+                        paths[k]
+                        for k in (
+                            "cell_npy",
+                            "cell_png",
+                            "cell_3d",
+                            "missing",
+                            "binary",
+                            "png",
+                            "directory",
+                            "unicode",
+                        )
+                    ]
+                ),
+            ],
+            ("--json",),
+            60.0,
+            None,
+            0.1,
+        ),  # fmt: skip
         "export": (["export", results, "--svg", "part.svg"], ("--json",), 120.0, None, 0.1),
         "render": (["render", results, "--png", "view.png"], ("--json",), 60.0, None, 0.1),
         "demo": (["demo"], ("--json", "--out"), 30.0, "bad", 0.5),
@@ -205,6 +231,12 @@ def paths(tmp_path_factory):
     corrupt.mkdir()
     (corrupt / "result.json").write_text('{"format_version": 1')
     (corrupt / "result.npz").write_bytes(b"PK\x03\x04 broken")
+    cells = np.random.default_rng(0).random((6, 5))  # solid fractions, and an image of them
+    np.save(root / "cell.npy", cells)
+    np.save(root / "cell3d.npy", np.random.default_rng(1).random((3, 3, 3)))
+    Image.fromarray((255 * (1 - cells.T)).astype(np.uint8)).save(root / "cell.png")
+    out.update(cell_npy=str(root / "cell.npy"), cell_png=str(root / "cell.png"),
+               cell_3d=str(root / "cell3d.npy"))  # fmt: skip
     (root / "empty").mkdir()
     (root / "日本 é").mkdir()
     out.update(
@@ -226,6 +258,7 @@ def paths(tmp_path_factory):
         "run frequency",
         "run mass",
         "run stress",
+        "homogenize",
         "export",
         "render",
         "demo",
@@ -273,7 +306,7 @@ def test_command_line_fuzz(command, paths, tmp_path, monkeypatch):
     one()
     assert sum(codes.values()) == EXAMPLES, codes
     assert codes[2] > 0, codes
-    if out_kind == "fresh" or command in ("export", "render"):
+    if out_kind == "fresh" or command in ("export", "render", "homogenize"):
         assert codes[0] > 0, codes
 
 

@@ -14,7 +14,7 @@ from . import quantities
 from .assembly import Assembler
 from .boundary import BoundaryConditions
 from .errors import TorchFEMError, UnderConstrainedError
-from .linalg import SolverDiagnostics, solve_ex
+from .linalg import SolverDiagnostics, factorize, solve_ex
 from .linalg.autograd import once_differentiable
 from .linalg.backends import check_backend, default_backend
 from .materials import Isotropic, Material
@@ -200,16 +200,16 @@ class Elasticity(BoundaryConditions):
                 return self._solve_matrix_free(scale, F, b_full, ud, requested)
         asm = self.assembler
         Ke = None
+        b = asm.reduce(b_full).T.contiguous()  # (n_free, n_cases)
         if scale is not None and self._shared_matrix(C, nodes):
-            values = asm.scaled_values(
-                self._reference_stiffness, self._check_scale(scale), scale_map=self.scale_map
-            )
+            context = self._solver_context(scale, C, nodes, Ke)
+            s = self._check_scale(scale)
+            x, diagnostics = _ScaledSolve.apply(s, b.to(s.dtype), self, name, context)
         else:
             Ke = self.element_stiffness(scale, C=C, nodes=nodes)
             values = asm.values(Ke)
-        b = asm.reduce(b_full).T.contiguous()  # (n_free, n_cases)
-        context = self._solver_context(scale, C, nodes, Ke)
-        x, diagnostics = solve_ex(asm.pattern, values, b, name, **context)
+            context = self._solver_context(scale, C, nodes, Ke)
+            x, diagnostics = solve_ex(asm.pattern, values, b, name, **context)
         diagnostics = replace(diagnostics, requested=requested)
         u = asm.expand(x.T.contiguous(), fill=ud)
         return self._solution(u, F, scale, C, nodes, diagnostics)
@@ -341,6 +341,39 @@ class Elasticity(BoundaryConditions):
                 f"structure is under-constrained{part}: {left} rigid-body mode(s) left free "
                 f"({', '.join(pure) if pure else 'a combination of rigid motions'}); fix more dofs"
             )
+
+
+class _ScaledSolve(torch.autograd.Function):
+    """x = K(s)⁻¹ b on a Grid's pattern, K(s) = Σ_e s_e K0 (fixed dofs reduced), with any
+    sparse backend: the solve of :func:`torchfem.linalg.solve_ex`, but the gradient on ``s`` is
+    gathered per cell as −λ_eᵀ K0 x_e (:meth:`~torchfem.assembly.Assembler.cell_bilinear`)
+    instead of formed on every nonzero (−λ_i x_j) and gathered back to the cells, which cost a
+    quarter of a stress design's iteration at 50k cells. First-order, as the solve's own
+    gradient is.
+    """
+
+    @staticmethod
+    def forward(ctx, scale, b, model, backend, context):
+        asm = model.assembler
+        values = asm.scaled_values(model._reference_stiffness, scale, scale_map=model.scale_map)
+        solver = factorize(asm.pattern, values, backend, **context)
+        x = solver.solve(b)
+        ctx.solver, ctx.model = solver, model
+        ctx.save_for_backward(x, b)
+        return x, solver.diagnostics()
+
+    @staticmethod
+    @once_differentiable
+    def backward(ctx, grad_x, _):
+        x, b = ctx.saved_tensors
+        lam = x if torch.equal(grad_x, b) else ctx.solver.solve(grad_x.contiguous())
+        grad_s = grad_b = None
+        if ctx.needs_input_grad[0]:
+            K0 = ctx.model._reference_stiffness[0]
+            grad_s = -ctx.model.assembler.cell_bilinear(K0, lam, x)
+        if ctx.needs_input_grad[1]:
+            grad_b = lam
+        return grad_s, grad_b, None, None, None
 
 
 class _GridSolve(torch.autograd.Function):

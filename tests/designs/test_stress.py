@@ -7,7 +7,7 @@ import json
 import numpy as np
 import pytest
 import torch
-from helpers import run_example, usage_error
+from helpers import EXAMPLES, run_example, usage_error
 
 from cli.main import main
 from designs.stress import Problem, Settings, StressFunctions, StressModel, lbracket, lshape, run
@@ -179,6 +179,10 @@ def test_cli_mistakes_end_in_one_line(capsys, tmp_path, argv, words):
 
 
 def test_example_script(tmp_path):
+    """docs/examples/stress_lbracket.py: PolyStress's loop written by a user, under 40 lines."""
+    source = (EXAMPLES / "stress_lbracket.py").read_text().split('"""', 2)[2]
+    lines = [ln for ln in source.splitlines() if ln.strip() and not ln.strip().startswith("#")]
+    assert len(lines) < 40
     proc = run_example("stress_lbracket.py", tmp_path)
     line = proc.stdout.strip().splitlines()[-1]
     volume = float(line.split("volume fraction ")[1].split(",")[0])

@@ -1,4 +1,4 @@
-"""The outer loop of the shape methods (frequency, mass): a
+"""The outer loop of the shape methods (frequency, mass, strength): a
 :class:`torchfem.optim.subspace.PropertyMinimizer` stepped to its end with a progress bar, a
 callback and checkpoints.
 
@@ -14,6 +14,22 @@ from __future__ import annotations
 import sys
 
 from tqdm.auto import tqdm
+
+
+def optimizer_summary(opt, iterations: int) -> dict:
+    """What a :class:`~torchfem.optim.SubspaceResult` reports in a design's summary: its
+    objective, whether and why it stopped, its iterations (``iterations`` counts resumed runs
+    too) and its full and subspace evaluations."""
+    return {
+        "objective_value": opt.objective,
+        "converged": bool(opt.converged),
+        "reason": opt.reason,
+        "iterations": iterations,
+        "steps": opt.iterations,
+        "outer_iterations": opt.outer_iterations,
+        "n_full_evaluations": opt.n_full,
+        "n_subspace_evaluations": opt.n_sub,
+    }
 
 
 def restore(saved: dict | None, opt, model, extra=None) -> None:

@@ -17,6 +17,7 @@ import torch
 
 from torchfem.optim.subspace import SubspaceResult
 
+from ..property_loop import optimizer_summary
 from ..result import Result
 from .problem import Problem, Settings
 from .properties import support_margin
@@ -68,14 +69,7 @@ class MassResult:
         opt = self.optimizer
         out = {
             "objective": self.problem.objective,
-            "objective_value": opt.objective,
-            "converged": bool(opt.converged),
-            "reason": opt.reason,
-            "iterations": self.iterations,
-            "steps": opt.iterations,
-            "outer_iterations": opt.outer_iterations,
-            "n_full_evaluations": opt.n_full,
-            "n_subspace_evaluations": opt.n_sub,
+            **optimizer_summary(opt, self.iterations),
             "time_s": self.time_s,
             "n_params": int(self.shell.n_params),
             "center": self.center.tolist(),

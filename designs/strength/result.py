@@ -16,6 +16,7 @@ import numpy as np
 
 from torchfem.optim.subspace import SubspaceResult
 
+from ..property_loop import optimizer_summary
 from ..result import Result
 from .model import StrengthModel
 from .problem import Problem, Settings
@@ -109,14 +110,7 @@ class StrengthResult:
             "ratio_max": self.model.ratio_max,
             "max_von_mises_initial_pa": _von_mises(self, self.initial_ratio),
             "max_von_mises_pa": _von_mises(self, self.ratio),
-            "objective_value": opt.objective,
-            "converged": bool(opt.converged),
-            "reason": opt.reason,
-            "iterations": self.iterations,
-            "steps": opt.iterations,
-            "outer_iterations": opt.outer_iterations,
-            "n_full_evaluations": opt.n_full,
-            "n_subspace_evaluations": opt.n_sub,
+            **optimizer_summary(opt, self.iterations),
             "until_valid_full_evaluations": fv.get("n_full"),
             "until_valid_subspace_evaluations": fv.get("n_sub"),
             "until_valid_time_s": fv.get("time_s"),

@@ -43,8 +43,8 @@ class StressFunctions:
     """
 
     def __init__(self, model: StressModel, x: torch.Tensor):
-        self.model, self.x, p = model, x, model.problem
-        self.problem = p
+        self.model, self.x, self.problem = model, x, model.problem
+        p = self.problem
         n = int(model.stressed.sum())
         self.al = (
             AugmentedLagrangian(n, mu0=p.mu0, mu_max=p.mu_max, alpha=p.al_alpha)

@@ -118,7 +118,7 @@ def test_a_resumed_run_ends_where_an_uninterrupted_one_ends(tmp_path):
     full = run(p, settings)
 
     class Stop(Exception):
-        pass
+        """Ends the run at a chosen iteration, as a kill would."""
 
     def stop(it, x, info):
         if it == 4:

@@ -65,7 +65,7 @@ class _Handler(SimpleHTTPRequestHandler):
     misses: list[str]
 
     def log_message(self, format, *args):
-        pass
+        """Keep the test's output free of one line per request."""
 
     def send_error(self, code, message=None, explain=None):
         self.misses.append(f"{code} {self.path}")

@@ -147,12 +147,14 @@ def test_batched_cells_equal_single_cells_and_direct_equals_cg():
 
 @pytest.mark.parametrize("shape", [(3, 4), (2, 3, 2)])
 def test_density_gradient_passes_gradcheck(shape):
-    x = (0.2 + 0.7 * torch.rand(shape)).requires_grad_(True)
-    torch.autograd.gradcheck(
+    x = (0.2 + 0.7 * torch.rand(shape, dtype=torch.float64)).requires_grad_(True)
+    assert torch.autograd.gradcheck(
         lambda v: homogenize(v, nu=0.25, void_E=0.05), (x,), eps=1e-6, atol=1e-7
     )
-    s = (0.5 + torch.rand(shape)).requires_grad_(True)
-    torch.autograd.gradcheck(lambda v: homogenize(x.detach(), scale=v), (s,), eps=1e-6, atol=1e-7)
+    s = (0.5 + torch.rand(shape, dtype=torch.float64)).requires_grad_(True)
+    assert torch.autograd.gradcheck(
+        lambda v: homogenize(x.detach(), scale=v), (s,), eps=1e-6, atol=1e-7
+    )
 
 
 def test_gradient_is_the_voxel_energy():

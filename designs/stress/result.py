@@ -150,13 +150,16 @@ def _png(fig) -> bytes:
 
 
 def design_png(result: StressResult) -> bytes:
-    """The density as a grey image (2D; the middle z slice in 3D), as PNG bytes."""
+    """The density as a grey image (2D; the middle z slice in 3D), the cells outside the
+    domain tinted so its outline shows, as PNG bytes."""
+    import matplotlib
     from matplotlib.figure import Figure
 
-    d = _plane(result.density)
+    d = np.ma.masked_where(_plane(result.outside), _plane(result.density))
+    cmap = matplotlib.colormaps["gray_r"].with_extremes(bad="#dbe4ee")
     fig = Figure(figsize=(5, 5 * d.shape[1] / d.shape[0]), layout="constrained")
     ax = fig.subplots()
-    ax.imshow(d.T, origin="lower", cmap="gray_r", vmin=0, vmax=1, interpolation="nearest")
+    ax.imshow(d.T, origin="lower", cmap=cmap, vmin=0, vmax=1, interpolation="nearest")
     ax.set_axis_off()
     return _png(fig)
 

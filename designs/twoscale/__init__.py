@@ -1,0 +1,1 @@
+"""Two-scale topology optimization with microstructures (Zhu et al. 2017)."""

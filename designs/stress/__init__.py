@@ -10,7 +10,7 @@ and :class:`StressFunctions`' for a loop of one's own.
 """
 
 from .constraint import StressConstraint, stress_limit
-from .model import StressModel, thresholded_stress
+from .model import StressModel, contour_stress, thresholded_stress
 from .problem import Problem, Settings
 from .problems import BUILTINS, builtin, lbracket, lshape
 from .result import StressResult, design_png, stress_png
@@ -31,5 +31,6 @@ __all__ = [
     "run",
     "stress_limit",
     "stress_png",
+    "contour_stress",
     "thresholded_stress",
 ]

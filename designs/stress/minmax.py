@@ -65,6 +65,7 @@ def minimize_max_stress(problem: Problem, settings: Settings, *, out, resume, ca
             trials.append({
                 "sigma_allow": sigma, "volume_fraction": result.volume_fraction,
                 "max_von_mises_thresholded": result.max_von_mises_thresholded,
+                "max_von_mises_contour": result.max_von_mises_contour,
                 "iterations": result.iterations,
             })  # fmt: skip
             ckpt.step(len(trials), {"trials": trials}, last=True)

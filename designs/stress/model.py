@@ -160,6 +160,10 @@ class StressModel(DesignDomain):
         """:func:`thresholded_stress` of this design."""
         return thresholded_stress(self, x_phys, level)
 
+    def contour(self, x_phys: torch.Tensor, level: float) -> dict:
+        """:func:`contour_stress` of this design."""
+        return contour_stress(self, x_phys, level)
+
 
 def thresholded_stress(domain: DesignDomain, x_phys: torch.Tensor, level: float = 0.5) -> dict:
     """The check of a density design by a fresh solve: the cells of ``x_phys`` (n_cells,)
@@ -169,18 +173,71 @@ def thresholded_stress(domain: DesignDomain, x_phys: torch.Tensor, level: float 
     Returns ``density`` (n_cells,) of the thresholded design, ``von_mises`` (n_cells,): the
     solid cells' von Mises stress at the centroid, the largest over the load cases (NaN at void
     cells), ``max_von_mises`` over the solid cells and the ``volume_fraction``.
+
+    The voxels' staircase raises the stress of an inclined member: a straight bar at 10–30°
+    to the grid under uniform tension reads 1.24–1.30 times its stress at every resolution
+    (``tests/designs/test_stress_checks.py``). :func:`contour_stress` checks the smooth outline
+    instead.
     """
-    el = domain.elasticity
     with torch.no_grad():
         solid = (x_phys.detach() > level) & domain.inside
         rho = solid.to(x_phys.dtype)
-        E, F = domain.stiffness(rho), domain.forces(rho)
-        u = el.solve(E, forces=F).u.reshape(F.shape[0], -1)
-        domain.solves += 1
-        DB = centroid_stress_operator(el)
-        E0 = domain.law["E0"]
-        vm = torch.stack([centroid_von_mises(el, DB, uk, E0) for uk in u]).amax(0)
-        vm = torch.where(solid, vm, vm.new_tensor(float("nan")))
+        vm = _fresh_von_mises(domain, domain.stiffness(rho), domain.forces(rho), solid)
+    return _check(domain, rho, vm)
+
+
+def contour_stress(
+    domain: DesignDomain, x_phys: torch.Tensor, level: float = 0.5, subsamples: int | None = None
+) -> dict:
+    """The check of a density design's smooth outline by a fresh solve: the part bounded by
+    the ``level`` contour of ``x_phys`` (n_cells,) interpolated (bi/trilinearly) between cell
+    centres, on the same grid, each cell's stiffness its area (volume) fraction inside that
+    outline (an ersatz material, E = fraction · E0).
+
+    The fraction is the share of ``subsamples``ᵈ points per cell (8 in 2D, 4 in 3D by default)
+    inside the outline. Inside the domain the outline reaches its edges (cells outside take
+    their inside neighbours' density before interpolating). The stress is each cell's solid
+    von Mises stress at its centroid, the largest over the load cases, at the cells at least
+    half inside the outline (NaN elsewhere). Without the staircase of
+    :func:`thresholded_stress`, a straight bar at 10–30° under uniform tension reads
+    1.02–1.04 times its stress.
+
+    Returns ``density`` (n_cells,) the fractions, ``von_mises``, ``max_von_mises`` and the
+    ``volume_fraction`` of the outlined part.
+    """
+    grid = domain.mesh
+    if not isinstance(grid, Grid):
+        raise TypeError("contour_stress needs a Grid design domain")
+    sub = subsamples or (8 if grid.dim == 2 else 4)
+    F = torch.nn.functional
+    with torch.no_grad():
+        rho = x_phys.detach().reshape(1, 1, *grid.shape)
+        inside = domain.inside.reshape(1, 1, *grid.shape)
+        pool = F.max_pool2d if grid.dim == 2 else F.max_pool3d
+        rho = torch.where(inside, rho, pool(rho * inside, 3, stride=1, padding=1))
+        mode = "bilinear" if grid.dim == 2 else "trilinear"
+        fine = F.interpolate(rho, scale_factor=sub, mode=mode, align_corners=False)[0, 0]
+        split = [k for n in grid.shape for k in (n, sub)]
+        frac = (fine > level).to(rho.dtype).reshape(split).mean(tuple(range(1, 2 * grid.dim, 2)))
+        frac = torch.where(domain.inside, frac.reshape(-1), 0.0)
+        E0, E_min = domain.law["E0"], domain.law["E_min"]
+        E = torch.where(domain.inside, (E0 * frac).clamp_min(E_min), 0.0)
+        vm = _fresh_von_mises(domain, E, domain.forces(frac), frac >= 0.5)
+    return _check(domain, frac, vm)
+
+
+def _fresh_von_mises(domain: DesignDomain, E, F, measured) -> torch.Tensor:
+    """Solid von Mises stress per cell for stiffness scales ``E`` and loads ``F`` (the
+    largest over the load cases); NaN where not ``measured``."""
+    el = domain.elasticity
+    u = el.solve(E, forces=F).u.reshape(F.shape[0], -1)
+    domain.solves += 1
+    DB = centroid_stress_operator(el)
+    vm = torch.stack([centroid_von_mises(el, DB, uk, domain.law["E0"]) for uk in u]).amax(0)
+    return torch.where(measured, vm, vm.new_tensor(float("nan")))
+
+
+def _check(domain: DesignDomain, rho: torch.Tensor, vm: torch.Tensor) -> dict:
     return {
         "density": rho,
         "von_mises": vm,

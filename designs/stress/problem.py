@@ -95,14 +95,15 @@ class Problem(Config):
     tol : converged when the mean density change is <= tol …
     tol_stress : … and the largest relaxed stress ratio is <= 1 + tol_stress, with β at
         beta_max.
-    threshold : density level of the thresholded design checked by a fresh solve at the end.
-    corrections : when, with β at beta_max, the thresholded design's stress exceeds σ_lim (1 +
+    threshold : density level of the thresholded design and of the smooth outline checked by
+        fresh solves at the end.
+    corrections : when, with β at beta_max, the smooth outline's stress exceeds σ_lim (1 +
         tol_threshold), lower the limits of the cells where it does by their excess (see
         :meth:`~designs.stress.StressModel.correct`) and continue for ``correction_steps``
         steps, at most this many times (0, the default: report the excess only; see
         docs/stress.md for what a correction costs).
     correction_steps : steps after each correction.
-    tol_threshold : the thresholded design's allowed excess over σ_lim.
+    tol_threshold : the thresholded design's (the outline's) allowed excess over σ_lim.
     """
 
     name: str = "custom"

@@ -26,8 +26,12 @@ class StressResult:
     thresholded_density, thresholded_von_mises : the design thresholded at
         ``problem.threshold`` (1 solid, 0 void) and the von Mises stress of its solid cells
         from a fresh solve (NaN elsewhere).
-    max_von_mises, max_von_mises_thresholded : their maxima.
-    volume_fraction, volume_fraction_thresholded : of the domain.
+    contour_density, contour_von_mises : the smooth outline of the design at
+        ``problem.threshold`` as area (volume) fractions per cell, and the von Mises stress of
+        the cells at least half inside it from a fresh solve (NaN elsewhere), by
+        :func:`~designs.stress.contour_stress`: the check without the voxels' staircase.
+    max_von_mises, max_von_mises_thresholded, max_von_mises_contour : their maxima.
+    volume_fraction, volume_fraction_thresholded, volume_fraction_contour : of the domain.
     compliance : of the final relaxed design.
     history : per MMA iteration: ``objective``, ``volume_fraction``, ``max_stress_ratio``
         (largest relaxed stress over σ_lim), ``compliance``, ``change`` (mean density change),
@@ -35,11 +39,11 @@ class StressResult:
     steps, iterations, converged : steps and MMA iterations done; whether the design
         settled (mean change ≤ tol, relaxed stress ≤ (1 + tol_stress) times the limit, β at
         its maximum).
-    thresholded_within_limit : whether the thresholded design's stress is within (1 +
-        tol_threshold) σ_lim.
+    thresholded_within_limit, contour_within_limit : whether the thresholded design's (the
+        outline's) stress is within (1 + tol_threshold) σ_lim.
     corrections : one entry per lowering of local limits (see
-        :meth:`~designs.stress.StressModel.correct`): the thresholded design's
-        ``max_von_mises_thresholded`` that called for it, the relaxed design's
+        :meth:`~designs.stress.StressModel.correct`): the outline's ``max_von_mises_contour``
+        that called for it, the relaxed design's
         ``volume_fraction`` and ``max_stress_ratio`` then, the ``cells`` whose limit fell, and
         the ``lowest_limit`` after it.
     lowest_limit : the lowest limit a cell's relaxed stress was held to at the end (σ_lim
@@ -59,15 +63,20 @@ class StressResult:
     thresholded_density: np.ndarray
     thresholded_von_mises: np.ndarray
     max_von_mises: float
+    contour_density: np.ndarray
+    contour_von_mises: np.ndarray
     max_von_mises_thresholded: float
+    max_von_mises_contour: float
     volume_fraction: float
     volume_fraction_thresholded: float
+    volume_fraction_contour: float
     compliance: float
     history: dict
     steps: int
     iterations: int
     converged: bool
     thresholded_within_limit: bool
+    contour_within_limit: bool
     corrections: list
     lowest_limit: float
     timings: dict
@@ -82,7 +91,8 @@ class StressResult:
     def summary(self) -> dict:
         """Final scalars: ``volume_fraction``, ``max_von_mises`` (relaxed design),
         ``max_von_mises_thresholded`` (fresh solve of the thresholded design),
-        ``volume_fraction_thresholded``, ``thresholded_within_limit``, ``sigma_allow``,
+        ``volume_fraction_thresholded``, ``thresholded_within_limit``, the same three of the
+        smooth outline (``max_von_mises_contour``, ...), ``sigma_allow``,
         ``lowest_limit`` and ``corrections`` (see the attributes), ``compliance``,
         ``iterations``, ``converged``, ``time_s``."""
         return {
@@ -91,6 +101,9 @@ class StressResult:
             "max_von_mises_thresholded": self.max_von_mises_thresholded,
             "volume_fraction_thresholded": self.volume_fraction_thresholded,
             "thresholded_within_limit": self.thresholded_within_limit,
+            "max_von_mises_contour": self.max_von_mises_contour,
+            "volume_fraction_contour": self.volume_fraction_contour,
+            "contour_within_limit": self.contour_within_limit,
             "sigma_allow": self.problem.sigma_allow,
             "lowest_limit": self.lowest_limit,
             "corrections": len(self.corrections),
@@ -119,12 +132,18 @@ class StressResult:
                 "von_mises": np.nan_to_num(self.von_mises),
                 "thresholded_density": self.thresholded_density,
                 "thresholded_von_mises": np.nan_to_num(self.thresholded_von_mises),
+                "contour_density": self.contour_density,
+                "contour_von_mises": np.nan_to_num(self.contour_von_mises),
             },
             field_descriptions={
                 "von_mises": "relaxed von Mises stress per cell (0 where not measured)",
                 "thresholded_density": f"the design thresholded at {self.problem.threshold}",
                 "thresholded_von_mises": "von Mises stress of the thresholded design's solid "
                 "cells by a fresh solve (0 elsewhere)",
+                "contour_density": "area (volume) fraction of each cell inside the design's "
+                f"smooth outline at {self.problem.threshold}",
+                "contour_von_mises": "von Mises stress of the outlined part by a fresh solve, "
+                "at cells at least half inside it (0 elsewhere)",
             },
         )
 
@@ -165,8 +184,9 @@ def design_png(result: StressResult) -> bytes:
 
 
 def stress_png(result: StressResult) -> bytes:
-    """Two panels with one colour bar: the relaxed von Mises stress of the design and the
-    stress of the thresholded design by a fresh solve, in units of σ_lim."""
+    """Three panels with one colour bar: the relaxed von Mises stress of the design, and the
+    stress of the thresholded voxels and of the smooth outline by fresh solves, in units of
+    σ_lim."""
     from matplotlib.figure import Figure
 
     limit = result.problem.sigma_allow
@@ -175,13 +195,14 @@ def stress_png(result: StressResult) -> bytes:
         (relaxed / limit, "relaxed design (ρ ≥ 0.05)", result.max_von_mises),
         (
             _plane(result.thresholded_von_mises) / limit,
-            "thresholded, fresh solve",
+            "thresholded voxels",
             result.max_von_mises_thresholded,
         ),
+        (_plane(result.contour_von_mises) / limit, "smooth outline", result.max_von_mises_contour),
     ]
     nx, ny = panels[0][0].shape
-    fig = Figure(figsize=(10, 4.6 * ny / nx + 0.6), layout="constrained")
-    axes = fig.subplots(1, 2)
+    fig = Figure(figsize=(14, 4.3 * ny / nx + 0.7), layout="constrained")
+    axes = fig.subplots(1, 3)
     for ax, (field_, title, peak) in zip(axes, panels, strict=True):
         image = ax.imshow(
             field_.T, origin="lower", cmap="turbo", vmin=0, vmax=1.1, interpolation="nearest"

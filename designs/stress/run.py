@@ -230,12 +230,12 @@ def run(
             run_state["settled"] = iterate(p.max_steps)
         while model.projection.beta >= p.beta_max and len(run_state["corrections"]) < p.corrections:
             with torch.no_grad():
-                check = model.thresholded(model.physical(x)[0], p.threshold)
+                check = model.contour(model.physical(x)[0], p.threshold)
             if check["max_von_mises"] <= p.sigma_allow * (1 + p.tol_threshold):
                 break
             cells = model.correct(check)
             run_state["corrections"].append({
-                "max_von_mises_thresholded": check["max_von_mises"],
+                "max_von_mises_contour": check["max_von_mises"],
                 "volume_fraction": history["volume_fraction"][-1],
                 "max_stress_ratio": history["max_stress_ratio"][-1],
                 "cells": cells, "lowest_limit": float(model.sigma_limit.min()),
@@ -256,7 +256,8 @@ def _result(model, x, settings, run_state, ckpt) -> StressResult:
         ratio, eta = model.stress_ratios(state)
         relaxed[model.stressed] = eta * ratio * p.sigma_allow
     check = model.thresholded(x_phys, p.threshold)
-    within = check["max_von_mises"] <= p.sigma_allow * (1 + p.tol_threshold)
+    outline = model.contour(x_phys, p.threshold)
+    within = lambda c: c["max_von_mises"] <= p.sigma_allow * (1 + p.tol_threshold)  # noqa: E731
     shape = tuple(p.shape)
     grid = lambda t: t.detach().cpu().numpy().reshape(shape)  # noqa: E731
     timings = {"total_s": ckpt.elapsed, "per_iteration_s": ckpt.elapsed / max(it, 1)}
@@ -271,12 +272,17 @@ def _result(model, x, settings, run_state, ckpt) -> StressResult:
         max_von_mises_thresholded=check["max_von_mises"],
         volume_fraction=float(model._volume_fraction(x_phys)),
         volume_fraction_thresholded=check["volume_fraction"],
+        contour_density=grid(outline["density"]),
+        contour_von_mises=grid(outline["von_mises"]),
+        max_von_mises_contour=outline["max_von_mises"],
+        volume_fraction_contour=outline["volume_fraction"],
         compliance=float(state["compliance"]),
         history=run_state["history"],
         steps=run_state["steps"],
         iterations=it,
         converged=run_state["settled"],
-        thresholded_within_limit=within,
+        thresholded_within_limit=within(check),
+        contour_within_limit=within(outline),
         corrections=run_state["corrections"],
         lowest_limit=float(model.sigma_limit[model.stressed].min()),
         timings=timings,

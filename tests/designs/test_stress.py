@@ -36,15 +36,17 @@ def test_lbracket_reaches_polystress_volume_at_the_limit(bracket):
     assert float(np.nanmax(np.where(bracket.outside, bracket.density, 0.0))) == 0.0
 
 
-def test_corrections_bring_the_thresholded_design_to_the_limit(bracket):
-    """Lowering the limits where the thresholded design is over σ_lim brings it to within 2 %
-    of the limit, for about 8 % more volume at this size."""
-    corrected = run(lbracket(48, corrections=4), QUIET)
+def test_corrections_bring_the_outline_to_the_limit():
+    """Lowering the limits where the design's smooth outline (a fresh solve) is over σ_lim
+    brings it within 1 % of the limit at 100 cells per side, for 6 % more volume (0.337
+    against PolyStress's 0.33); the outline's stress is reported beside the thresholded
+    voxels' (a staircase reads more, see test_stress_checks.py)."""
+    corrected = run(lbracket(100, corrections=6), QUIET)
     s = corrected.summary()
-    assert s["max_von_mises_thresholded"] <= 1.02 * 100.0
-    assert s["max_von_mises_thresholded"] < bracket.max_von_mises_thresholded
-    assert s["volume_fraction_thresholded"] <= 1.1 * POLYSTRESS_VOLUME
-    assert 0 < len(corrected.corrections) <= 4 and s["lowest_limit"] < 100.0
+    assert corrected.corrections[0]["max_von_mises_contour"] >= 1.05 * 100.0  # before any
+    assert s["max_von_mises_contour"] <= 1.01 * 100.0 and s["contour_within_limit"]
+    assert abs(s["volume_fraction"] - POLYSTRESS_VOLUME) <= 0.025 * POLYSTRESS_VOLUME
+    assert 0 < len(corrected.corrections) <= 6 and s["lowest_limit"] < 100.0
 
 
 def test_aggregate_gradient_matches_finite_differences():
@@ -155,11 +157,12 @@ def test_cli_json_and_toml(tmp_path, capsys):
     assert main([*argv, str(tmp_path / "out"), "--json", "--no-progress"]) == 0
     report = json.loads(capsys.readouterr().out)
     for key in ("volume_fraction", "max_von_mises", "max_von_mises_thresholded", "sigma_allow",
-                "iterations", "converged", "time_s"):  # fmt: skip
+                "max_von_mises_contour", "iterations", "converged", "time_s"):  # fmt: skip
         assert key in report
     assert report["sigma_allow"] == 50 and report["problem"] == "lshape"
     meta = json.loads((tmp_path / "out" / "result.json").read_text())
     assert meta["design"] == "stress" and "thresholded_von_mises" in meta["fields"]
+    assert "contour_von_mises" in meta["fields"]
     assert (tmp_path / "out" / "stress.png").stat().st_size > 10_000
     assert main(["export", str(tmp_path / "out"), "--svg", str(tmp_path / "part.svg")]) == 0
 
@@ -179,11 +182,12 @@ def test_cli_mistakes_end_in_one_line(capsys, tmp_path, argv, words):
 
 
 def test_example_script(tmp_path):
-    """docs/examples/stress_lbracket.py: PolyStress's loop written by a user, under 40 lines."""
-    source = (EXAMPLES / "stress_lbracket.py").read_text().split('"""', 2)[2]
+    """docs/examples/plot_stress_lbracket.py: PolyStress's loop written by a user (and its
+    picture), under 40 lines."""
+    source = (EXAMPLES / "plot_stress_lbracket.py").read_text().split('"""', 2)[2]
     lines = [ln for ln in source.splitlines() if ln.strip() and not ln.strip().startswith("#")]
     assert len(lines) < 40
-    proc = run_example("stress_lbracket.py", tmp_path)
+    proc = run_example("plot_stress_lbracket.py", tmp_path)
     line = proc.stdout.strip().splitlines()[-1]
     volume = float(line.split("volume fraction ")[1].split(",")[0])
     peak = float(line.split("von Mises ")[1].split(" MPa")[0])

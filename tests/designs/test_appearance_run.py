@@ -147,8 +147,10 @@ def test_cli_errors(tmp_path, capsys):
 
 @pytest.mark.slow
 def test_docs_example_runs_small(tmp_path):
-    run_example("appearance_bridge.py", tmp_path / "ex")
-    assert (tmp_path / "ex" / "shape.svg").exists() and (tmp_path / "ex" / "panel.png").exists()
+    run_example("plot_appearance_bridge.py", tmp_path / "ex")
+    for kind in ("cells", "sponge"):  # one result directory per exemplar
+        assert (tmp_path / "ex" / kind / "shape.svg").exists()
+        assert (tmp_path / "ex" / kind / "panel.png").exists()
 
 
 @pytest.mark.slow
@@ -160,9 +162,9 @@ def test_weighted_sum_example_runs_small(tmp_path):
 
 @pytest.mark.slow
 def test_scenarios_example_runs_small(tmp_path):
-    """Paper Figs. 7, 10-12: symmetric bridge, shelf, phone stand and self-weight arch, two
-    exemplars each; the script prints C/C_opt per run and writes the panel."""
-    p = run_example("appearance_scenarios.py", tmp_path, timeout=1200)
+    """Paper Figs. 7, 11, 12: shelf, phone stand and self-weight arch, two exemplars each; the
+    script prints C/C_opt per run and writes the panel."""
+    p = run_example("plot_appearance_scenarios.py", tmp_path, timeout=1200)
     assert (tmp_path / "appearance_scenarios.png").read_bytes()[:4] == b"\x89PNG"
     ratios = [float(v) for v in re.findall(r"C/C_opt ([0-9.]+)", p.stdout)]
-    assert len(ratios) == 8 and max(ratios) <= 1.2 * (1 + 2e-3), p.stdout
+    assert len(ratios) == 6 and max(ratios) <= 1.2 * (1 + 2e-3), p.stdout

@@ -18,7 +18,7 @@ def _pixels(path):
 
 @pytest.mark.slow
 def test_glockenspiel_example(tmp_path):
-    run_example("glockenspiel.py", tmp_path, **ONE_THREAD)
+    run_example("plot_glockenspiel.py", tmp_path, **ONE_THREAD)
     bar = tmp_path / "A4"
     stl = trimesh.load_mesh(bar / "bar.stl")
     assert stl.is_watertight and stl.extents[0] == pytest.approx(240.0)  # mm
@@ -43,7 +43,7 @@ def test_fish_cage_example(tmp_path):
 
 @pytest.mark.slow
 def test_bell_example(tmp_path):
-    run_example("bell.py", tmp_path, **ONE_THREAD)
+    run_example("plot_bell.py", tmp_path, **ONE_THREAD)
     stl = trimesh.load_mesh(tmp_path / "bell.stl")
     assert stl.is_watertight and stl.extents[0] == pytest.approx(100.0)  # mouth diameter, mm
     assert _pixels(tmp_path / "section.png") == (432, 960)

@@ -611,7 +611,7 @@ def test_mesh_from_file_roundtrip(tmp_path):
 
 
 def test_example_runs_small(tmp_path):
-    proc = run_example("material_l0_vs_l2.py", tmp_path)
+    proc = run_example("plot_material_l0_vs_l2.py", tmp_path)
     import re
 
     from matplotlib.image import imread

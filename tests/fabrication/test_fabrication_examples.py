@@ -14,7 +14,7 @@ from fabrication import cut_paths, read_result
 @pytest.mark.slow
 def test_fabricate_plate_example(tmp_path):
     pytest.importorskip("cadquery")
-    run_example("fabricate_plate.py", tmp_path)
+    run_example("plot_fabricate_plate.py", tmp_path)
     result = read_result(tmp_path / "result")
     assert result.design == "compliance" and result.dim == 2
     assert result.anchors.any()

@@ -1,21 +1,27 @@
-"""The MBB beam of the 88-line code in the PyTorch training-loop style.
+"""
+# The MBB beam in a training loop
 
-A tensor of densities, a filter, the FE layer, a loss and ``optimizer.step()``. With top88's
-settings it takes 94 iterations to c = 203.1925, as the 88-line code does. For 3D use
-``Grid((nelx, nely, nelz))`` and 3-component boxes and forces; for a GPU pass
-``device="cuda"`` to the Grid and the densities.
+The MBB beam of the 88-line code in the PyTorch training-loop style: a tensor of densities, a
+filter, the FE layer, a loss and ``optimizer.step()``. With top88's settings it takes 94
+iterations to c = 203.1925, as the 88-line code does. For 3D use ``Grid((nelx, nely, nelz))``
+and 3-component boxes and forces; for a GPU pass ``device="cuda"`` to the Grid and the densities.
 
-Run ``python docs/examples/mbb.py`` (``TORCHFEM_EXAMPLE_SMALL=1`` for a 30 × 10 beam).
+Run ``python docs/examples/plot_mbb.py`` (``TORCHFEM_EXAMPLE_SMALL=1`` for a 30 × 10 beam).
 """
 
 import os
 
+import matplotlib.pyplot as plt
 import torch
 
 from torchfem import Elasticity, Grid, Isotropic
 from torchfem.filters import SensitivityFilter
 from torchfem.interpolation import simp
 from torchfem.optim import OC
+
+# %%
+# The half beam (it is symmetric about its left edge), a load on the top left corner, 50 %
+# material, and top88's sensitivity filter and optimality-criteria update.
 
 nelx, nely = (30, 10) if os.environ.get("TORCHFEM_EXAMPLE_SMALL") else (60, 20)
 device = "cpu"
@@ -36,8 +42,20 @@ def closure():
     return compliance, x.sum() - 0.5 * grid.n_cells  # volume constraint g <= 0
 
 
+# %%
+# The loop: one solve and one gradient per step, until no density moves by more than 0.01.
+
 iteration, change = 0, 1.0
 while change > 0.01:  # top88's stopping rule
     compliance = optimizer.step(closure)
     iteration, change = iteration + 1, optimizer.last["change"]
 print(f"iterations: {iteration}, compliance: {float(compliance):.4f}")
+
+# %%
+# The densities (cells in C order over (x, y), so they reshape to the grid), mirrored to the
+# whole beam.
+
+beam = x.detach().cpu().reshape(nelx, nely)
+plt.figure(figsize=(8, 8 * nely / (2 * nelx) + 0.2), layout="constrained")
+plt.imshow(torch.cat([beam.flip(0), beam]).T, origin="lower", cmap="gray_r", vmin=0, vmax=1)
+plt.axis("off")

@@ -1,4 +1,8 @@
-"""Material design from one force–displacement pair: L0 (few regions) versus L2 (smooth).
+"""
+# Material from a measurement: the bar, and L0 versus L2
+
+Material design from one force–displacement pair (Li & Zheng 2022): first the paper's bar,
+then L0 (few regions) versus L2 (smooth) on a figure.
 
 A sculpture-like figure carries three materials (3e7, 1e7, 5e7 Pa from top to bottom). A push on
 the forehead deforms it; from the force and the displacements of the forehead and of two more
@@ -7,8 +11,8 @@ material distribution with L0-regularized ADMM (Li & Zheng 2022) and with L2 smo
 the μ/r_p trade-off: larger ratios give fewer regions. With the forehead alone the data hardly
 constrain E below the head, and both methods return a nearly uniform figure.
 
-Run ``python docs/examples/material_l0_vs_l2.py`` (``TORCHFEM_EXAMPLE_SMALL=1`` for a quick,
-coarse run). Pictures go to ``docs/images/material_*.png``.
+Run ``python docs/examples/plot_material_l0_vs_l2.py`` (``TORCHFEM_EXAMPLE_SMALL=1`` for a quick,
+coarse run); the pictures go to ``TORCHFEM_EXAMPLE_OUT`` (default ``out/material``).
 """
 
 import os
@@ -21,7 +25,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt
 import torch
 
-from designs.material import Settings, figure_problem, middle_slice, run
+from designs.material import Settings, bar_problem, figure_problem, middle_slice, run
 
 warnings.simplefilter("ignore", UserWarning)
 torch.set_default_dtype(torch.float64)
@@ -34,10 +38,34 @@ ADMM = Settings(
 )
 EXTRA = 2  # observed vertex sets besides the loaded forehead
 L2 = Settings(l2_iterations=40 if SMALL else 1000)
-OUT = Path(os.environ.get("TORCHFEM_EXAMPLE_OUT", Path(__file__).resolve().parents[1] / "images"))
+OUT = Path(os.environ.get("TORCHFEM_EXAMPLE_OUT", "out/material"))
 OUT.mkdir(parents=True, exist_ok=True)
 
-# --- the two regularizations on the same data ---------------------------------------------------
+# %%
+# The paper's bar (§4, Fig. 2b): 5 cm × 5 cm × 50 cm, 4 × 4 × 32 hexahedra, clamped at one end
+# and pushed down at the other, its displacements observed at the free end and at mid-length.
+# L0 by ADMM recovers a few regions; E is drawn per cross-section (the mean of its 16 cells).
+
+bar = run(bar_problem(extra_sets=1), ADMM)
+print(
+    f"bar: ε_u = {bar.eps_u_max:.3%}, ε_E = {bar.eps_E:.1%}, {bar.n_regions} regions, "
+    f"{bar.time_s:.1f} s"
+)
+along = bar.problem.grid.centroids()[:, 0].reshape(32, 16).mean(1)  # cells in C order, x slowest
+fig, ax = plt.subplots(figsize=(7, 3.2), constrained_layout=True)
+for E, style, label in (
+    (bar.problem.E_true, "k--", "ground truth"),
+    (bar.E, "o-", f"L0: {bar.n_regions} regions, ε_u = {bar.eps_u_max:.2%}"),
+):
+    ax.plot(100 * along, E.reshape(32, 16).mean(1) / 1e7, style, ms=4, label=label)
+ax.set_xlabel("distance from the clamp (cm)")
+ax.set_ylabel("E (1e7 Pa), section mean")
+ax.legend(fontsize=9)
+fig.savefig(OUT / "material_bar.png", dpi=110)
+
+# %%
+# The figure: the two regularizations on the same data.
+
 # default weights: mu, r_p per observed displacement component and per adjacent pair
 # (Problem.weights = "mean"), so they carry over to the 12k-hex figure unchanged
 l0 = run(figure_problem(HEIGHT, regularization="l0", extra_sets=EXTRA), ADMM)
@@ -48,6 +76,8 @@ for name, r in (("L0", l0), ("L2", l2)):
         f"distinct values = {r.quantization.n_values}, {r.time_s:.1f} s"
     )
 
+# %%
+# The middle slice of the figure: the truth and the two recoveries.
 
 fields = [
     ("ground truth", l0.problem.E_true.numpy()),
@@ -63,7 +93,9 @@ for ax, (title, E) in zip(axes, fields, strict=True):
 fig.colorbar(im, ax=axes, shrink=0.8, label="E (1e7 Pa), middle slice")
 fig.savefig(OUT / "material_l0_vs_l2.png", dpi=110)
 
-# --- the mu / r_p trade-off ----------------------------------------------------------------------
+# %%
+# The μ/r_p trade-off: larger ratios tie more neighbours into one region.
+
 r_p = 2e-4  # the default
 ratios = (0.01, 1.0) if SMALL else (0.001, 0.01, 0.1, 1.0)
 counts = []

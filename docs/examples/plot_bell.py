@@ -1,4 +1,7 @@
-"""A bronze handbell tuned by its wall thickness, with locked mode pairs (Musialski et al. 2016,
+"""
+# A tuned handbell
+
+A bronze handbell tuned by its wall thickness, with locked mode pairs (Musialski et al. 2016,
 §5.1, §6.1).
 
 The outer surface (a procedural surface of revolution, 100 mm across the mouth) stays fixed; the
@@ -8,7 +11,7 @@ each of the first two pairs is locked to one tone, D6 (1174.66 Hz) and F♯7 (29
 the result directory (bell.stl in mm, the spectrum plot and 3 s of struck sound) and a picture
 of the bell's section and wall.
 
-    python docs/examples/bell.py
+    python docs/examples/plot_bell.py
 
 ``TORCHFEM_EXAMPLE_SMALL=1``: a coarse bell for tests (12 vertices per ring, 5 rings, 8 harmonics);
 ``TORCHFEM_EXAMPLE_OUT=DIR``: the output folder (default ``out/bell``).
@@ -18,15 +21,19 @@ import json
 import os
 from pathlib import Path
 
+import matplotlib.pyplot as plt
 import numpy as np
 import torch
-from matplotlib.figure import Figure
 
 from designs.frequency import Problem, Settings, run
 
 torch.set_default_dtype(torch.float64)
 SMALL = os.environ.get("TORCHFEM_EXAMPLE_SMALL") == "1"
 OUT = Path(os.environ.get("TORCHFEM_EXAMPLE_OUT", "out/bell"))
+
+# %%
+# The bell's outer surface stays; the wall under it is tuned (a few seconds per evaluation on
+# the full mesh, most steps in the 16-harmonic subspace).
 
 size = dict(n_around=12, n_profile=5, n_harmonics=8) if SMALL else {}
 problem = Problem(shape="bell", **size)  # D6 and F#7, each a locked pair, bronze, 3 mm wall
@@ -40,13 +47,14 @@ print(
     f"{s['n_full_evaluations']} full + {s['n_subspace_evaluations']} subspace evaluations)"
 )
 
-# the section through the x-z plane (x >= 0) and the wall thickness along the profile
+# %%
+# The section through the x-z plane (x >= 0) and the wall thickness along the profile
 x_out = bell.points
 x_in = bell.inner(alpha).detach().numpy()
 wall = result.thickness
 ring = np.flatnonzero((np.abs(x_out[:, 1]) < 1e-12) & (x_out[:, 0] >= -1e-12))
 ring = ring[np.argsort(-x_out[ring, 2])]
-fig = Figure(figsize=(8, 3.6))
+fig = plt.figure(figsize=(8, 3.6))
 ax, bx = fig.subplots(1, 2, gridspec_kw={"width_ratios": [1, 1.3]})
 for x, label, colour in ((x_out, "outer (fixed)", "0.3"), (x_in, "inner (tuned)", "tab:orange")):
     ax.plot(1000 * x[ring, 0], 1000 * x[ring, 2], "o-", ms=3, color=colour, label=label)
@@ -66,3 +74,12 @@ fig.tight_layout()
 fig.savefig(OUT / "section.png", dpi=120)
 (OUT / "bell.json").write_text(json.dumps(s, indent=2))
 print(f"wrote {OUT}/section.png, " + ", ".join(sorted(result.files)))
+
+# %%
+# The spectrum with its targets, and the bell struck (3 s, [bell.stl](plot_bell/bell.stl) is
+# the part to cast or print):
+#
+# <audio controls src="sound.wav"></audio>
+
+image = plt.imread(OUT / "spectrum.png")
+plt.figure(figsize=(image.shape[1] / 100, image.shape[0] / 100)).figimage(image)

@@ -22,7 +22,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from functools import lru_cache
+from functools import cached_property, lru_cache
 
 import numpy as np
 import torch
@@ -32,6 +32,13 @@ from .elements import element_for
 from .errors import TorchFEMError
 from .linalg.autograd import once_differentiable
 from .linalg.backends import check_backend, default_backend, factorize
+from .linalg.multigrid.periodic import (
+    PeriodicMultigrid,
+    coarsenable,
+    periodic_gather,
+    periodic_scatter,
+)
+from .linalg.multigrid.structured import corner_offsets
 from .materials import Isotropic
 from .mesh import Grid
 
@@ -44,7 +51,12 @@ __all__ = [
 
 SYMMETRY_CLASSES = ("isotropic", "cubic", "orthotropic")
 _ITERATIVE = ("pcg", "amg")
-PCG_MIN_DOFS_3D = 50_000  # "auto" solves larger 3D cells by Jacobi CG, smaller ones directly
+# "auto" on 3D cells: the periodic multigrid from this many unknowns (16³ voxels: 12,288) when
+# the voxel counts halve to a small coarse grid; otherwise Jacobi CG from PCG_MIN_DOFS_3D, a
+# sparse direct solve below (timings in docs/homogenization.md)
+MULTIGRID_MIN_DOFS_3D = 12_000
+MULTIGRID_COARSE_SIZE = 1500  # coarsening stops at this many unknowns (dense Cholesky there)
+PCG_MIN_DOFS_3D = 50_000
 
 
 # ---------------------------------------------------------------------------- the periodic cell
@@ -57,9 +69,16 @@ class _PeriodicCell:
     shape: tuple[int, ...]
     cell_dofs: torch.Tensor  # (n_cells, kd) periodic dofs
     n_dofs: int
-    assembler: Assembler
     ref_coords: torch.Tensor  # (1, k, dim) one voxel's corner coordinates
     chi0: torch.Tensor  # (kd, nv) nodal displacements of the unit strains ε⁰_i x
+
+    @cached_property
+    def assembler(self) -> Assembler:
+        """The assembler on the free dofs (node 0 fixed: it removes the rigid translations,
+        the only periodic ones); built on first use (the multigrid path assembles nothing)."""
+        free = torch.ones(self.n_dofs, dtype=torch.bool, device=self.cell_dofs.device)
+        free[: self.dim] = False
+        return Assembler(self.cell_dofs, free)
 
     @property
     def translations(self) -> torch.Tensor:
@@ -85,11 +104,9 @@ def _periodic_cell(shape: tuple[int, ...], dtype: torch.dtype, device: str) -> _
     ar = torch.arange(dim, device=device)
     cell_dofs = (pnode[:, :, None] * dim + ar).reshape(grid.n_cells, -1)
     n_dofs = math.prod(shape) * dim
-    free = torch.ones(n_dofs, dtype=torch.bool, device=device)
-    free[:dim] = False  # node 0 fixed: removes the rigid translations, the only periodic ones
     ref = grid.reference_cell()
     chi0 = _unit_strain_displacements(ref[0])
-    return _PeriodicCell(shape, cell_dofs, n_dofs, Assembler(cell_dofs, free), ref, chi0)
+    return _PeriodicCell(shape, cell_dofs, n_dofs, ref, chi0)
 
 
 @lru_cache(maxsize=8)
@@ -150,10 +167,13 @@ def homogenize(
     dim : spatial dimension; needed only to read a 3-axis array as a batch of 2D cells
         (``dim=2``); otherwise 2-axis arrays are 2D cells, 3-axis arrays one 3D cell and 4-axis
         arrays a batch of 3D cells.
-    backend : ``"auto"`` (a sparse direct solve, PARDISO or SuperLU, except Jacobi CG for 3D
-        cells of 50,000 unknowns or more), a direct backend (``"pardiso"``, ``"splu"``,
-        ``"cholmod"``) or an iterative one (``"pcg"``, ``"amg"``).
-    rtol : relative residual of the iterative backends; C_H's error is of order rtol².
+    backend : ``"auto"`` (3D cells of 12,000 unknowns or more whose voxel counts halve down
+        to a small grid, e.g. 16³, 32³, 40³, 64³: the matrix-free periodic multigrid; other
+        3D cells of 50,000 unknowns or more: Jacobi CG; otherwise a sparse direct solve,
+        PARDISO or SuperLU), ``"multigrid"``, a direct backend (``"pardiso"``, ``"splu"``,
+        ``"cholmod"``) or an assembled iterative one (``"pcg"``, ``"amg"``).
+    rtol : relative residual of the iterative backends; C_H's error is of order rtol² (the
+        gradient's of order rtol).
 
     Returns
     -------
@@ -196,21 +216,47 @@ def homogenize(
         modulus = E * (s if batched else s[None]).to(x.dtype)
     cell = _periodic_cell(shape, x.dtype, str(x.device))
     K0 = _element_matrix(shape, float(nu), plane, x.dtype, str(x.device))
-    name = backend
-    if backend == "auto":
-        n_free = cell.assembler.n_free
-        # periodic wrap-around leaves no small separators: a direct 3D factorization fills in
-        # fast (on 2 cores, 20³: PARDISO 3.9 s, CG 8.9 s; 32³: PARDISO 32 s, CG 17 s)
-        if dim == 3 and n_free >= PCG_MIN_DOFS_3D:
-            name = "pcg"
-        else:
-            name = default_backend(n_free, dim=dim, device="cpu")
+    name = _choose_backend(backend, shape)
+    if name == "multigrid":
+        context = {"rtol": rtol}
+    elif name in _ITERATIVE:
+        context = {"rtol": rtol, "near_nullspace": cell.translations}
     else:
-        check_backend(name)
-    context = {"rtol": rtol, "near_nullspace": cell.translations} if name in _ITERATIVE else {}
+        context = {}
     out = [_Homogenize.apply(m.reshape(-1), K0, cell, name, context) for m in modulus]
     C = torch.stack(out)
     return C if batched else C[0]
+
+
+def _choose_backend(backend: str, shape: tuple[int, ...]) -> str:
+    """The solver of one cell shape: ``"auto"`` takes the periodic multigrid for 3D cells of
+    MULTIGRID_MIN_DOFS_3D unknowns or more whose voxel counts halve down to a small coarse
+    grid, Jacobi CG for other large 3D cells, and a sparse direct solve otherwise."""
+    dim, n_dofs = len(shape), math.prod(shape) * len(shape)
+    if backend == "multigrid":
+        if not _multigrid_fits(shape):
+            raise TorchFEMError(
+                f"backend 'multigrid' needs voxel counts that halve (even, >= 4) down to "
+                f"at most {PeriodicMultigrid.MAX_COARSE} unknowns; {shape} does not"
+            )
+        return backend
+    if backend != "auto":
+        check_backend(backend)
+        return backend
+    if dim == 3 and n_dofs >= MULTIGRID_MIN_DOFS_3D and _multigrid_fits(shape):
+        return "multigrid"
+    # periodic wrap-around leaves no small separators: a direct 3D factorization fills in
+    # fast (on 2 cores, 20³: PARDISO 3.9 s, CG 8.9 s; 32³: PARDISO 32 s, CG 17 s)
+    if dim == 3 and n_dofs >= PCG_MIN_DOFS_3D:
+        return "pcg"
+    return default_backend(n_dofs, dim=dim, device="cpu")
+
+
+def _multigrid_fits(shape) -> bool:
+    shape = tuple(shape)
+    while math.prod(shape) * len(shape) > MULTIGRID_COARSE_SIZE and coarsenable(shape):
+        shape = tuple(n // 2 for n in shape)
+    return math.prod(shape) * len(shape) <= PeriodicMultigrid.MAX_COARSE
 
 
 def _as_cells(cells) -> torch.Tensor:
@@ -241,26 +287,18 @@ def _spatial_dim(x: torch.Tensor, dim: int | None) -> int:
 class _Homogenize(torch.autograd.Function):
     """C_H(s) of one cell with K(s) = Σ_e s_e K0.
 
-    Forward: assemble, factorize (direct), solve the nv unit-strain cases, and keep the
-    per-voxel energies M_e = a_eᵀ K0 a_e (a = χ⁰ − χ), so C = Σ_e s_e M_e. Backward: the energy
+    Forward: solve the nv unit-strain cases together (assembled and factorized, or by the
+    matrix-free periodic multigrid), and keep the per-voxel energies M_e = a_eᵀ K0 a_e
+    (a = χ⁰ − χ), so C = Σ_e s_e M_e. Backward: the energy
     form is self-adjoint, ∂C_ij/∂s_e = (M_e)_ij, so ∂L/∂s_e = Σ_ij G_ij (M_e)_ij without a solve.
     """
 
     @staticmethod
     def forward(ctx, s, K0, cell: _PeriodicCell, backend: str, context: dict):
-        asm = cell.assembler
-        values = asm.scaled_values(K0, s, scale_map="always")
-        f0 = K0 @ cell.chi0  # (kd, nv) element loads of the unit strains
-        nv = f0.shape[1]
-        fe = (s[:, None, None] * f0).reshape(-1, nv)
-        F = s.new_zeros(cell.n_dofs, nv).index_add_(0, cell.cell_dofs.reshape(-1), fe)
-        solver = factorize(asm.pattern, values, backend, **context)
-        chi_free = solver.solve(asm.reduce(F.T).T.contiguous())  # (n_free, nv)
-        chi = asm.expand(chi_free.T.contiguous()).T  # (n_dofs, nv), zero on node 0
-        a = cell.chi0 - chi[cell.cell_dofs]  # (n_cells, kd, nv)
-        Ka = (a.transpose(1, 2) @ K0).transpose(1, 2)  # K0 symmetric
-        M = a.transpose(1, 2) @ Ka  # (n_cells, nv, nv)
-        M = 0.5 * (M + M.transpose(1, 2))
+        if backend == "multigrid":
+            M = _energies_multigrid(s, K0, cell, **context)
+        else:
+            M = _energies_assembled(s, K0, cell, backend, context)
         ctx.save_for_backward(M)
         return torch.einsum("c,cij->ij", s, M)  # |Y| = 1
 
@@ -269,6 +307,44 @@ class _Homogenize(torch.autograd.Function):
     def backward(ctx, grad_C):
         (M,) = ctx.saved_tensors
         return torch.einsum("cij,ij->c", M, grad_C), None, None, None, None
+
+
+def _energies_assembled(s, K0, cell: _PeriodicCell, backend: str, context: dict):
+    """Per-voxel energies M_e (n_cells, nv, nv) by an assembled solve on the free dofs."""
+    asm = cell.assembler
+    values = asm.scaled_values(K0, s, scale_map="always")
+    f0 = K0 @ cell.chi0  # (kd, nv) element loads of the unit strains
+    nv = f0.shape[1]
+    fe = (s[:, None, None] * f0).reshape(-1, nv)
+    F = s.new_zeros(cell.n_dofs, nv).index_add_(0, cell.cell_dofs.reshape(-1), fe)
+    solver = factorize(asm.pattern, values, backend, **context)
+    chi_free = solver.solve(asm.reduce(F.T).T.contiguous())  # (n_free, nv)
+    chi = asm.expand(chi_free.T.contiguous()).T  # (n_dofs, nv), zero on node 0
+    a = cell.chi0 - chi[cell.cell_dofs]  # (n_cells, kd, nv)
+    Ka = (a.transpose(1, 2) @ K0).transpose(1, 2)  # K0 symmetric
+    M = a.transpose(1, 2) @ Ka  # (n_cells, nv, nv)
+    return 0.5 * (M + M.transpose(1, 2))
+
+
+def _energies_multigrid(s, K0, cell: _PeriodicCell, rtol: float):
+    """Per-voxel energies M_e (n_cells, nv, nv) by the matrix-free periodic multigrid: no
+    node fixed, χ up to a translation, which no voxel energy sees (translations are in K0's
+    null space)."""
+    element = element_for("quad" if cell.dim == 2 else "hexahedron")
+    offsets = corner_offsets(element)
+    mg = PeriodicMultigrid(element, cell.shape, K0, s, coarse_size=MULTIGRID_COARSE_SIZE)
+    f0 = K0 @ cell.chi0  # (kd, nv)
+    fe = f0[:, None, :] * s[None, :, None]
+    F = periodic_scatter(fe, cell.shape, offsets)
+    # a strain case that a cell does not perturb (any case of a homogeneous cell, in-plane
+    # shear of a laminate) has a load of pure round-off: χ = 0 there, as a direct solve finds
+    floor = 1e-12 * torch.linalg.vector_norm(fe, dim=(0, 1))
+    F = F * (torch.linalg.vector_norm(F, dim=tuple(range(cell.dim + 1))) > floor)
+    chi = mg.solve(F, rtol=rtol)  # (dim, *shape, nv)
+    a = cell.chi0[:, None, :] - periodic_gather(chi, cell.shape, offsets)  # (kd, n_cells, nv)
+    Ka = (K0 @ a.reshape(a.shape[0], -1)).reshape(a.shape)
+    M = torch.einsum("aci,acj->cij", a, Ka)
+    return 0.5 * (M + M.transpose(1, 2))
 
 
 # ---------------------------------------------------------------------------- symmetry classes

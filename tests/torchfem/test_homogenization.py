@@ -122,8 +122,9 @@ def test_dong_grid_lattice_matches_the_published_tensor():
     E, nu = mu * (3 * lam + 2 * mu) / (lam + mu), lam / (2 * (lam + mu))
     x = grid_lattice(40)
     assert abs(x.mean() - 0.085) < 6e-4
-    # energy error ~ rtol²: 1e-4 gives C to ~1e-8 (checked against rtol 1e-8 in the benchmark)
-    C = homogenize(x, E=E, nu=nu, backend="pcg", rtol=1e-4)
+    # energy error ~ rtol²: 1e-4 gives C to ~1e-8 (checked against rtol 1e-8 in the benchmark);
+    # "auto" is the periodic multigrid here (40³ halves to 5³)
+    C = homogenize(x, E=E, nu=nu, rtol=1e-4)
     for (i, j), published in {(0, 0): 7.1876, (0, 1): 0.3875, (3, 3): 0.1489}.items():
         assert abs(float(C[i, j]) - published) <= 5e-5, ((i, j), float(C[i, j]))  # rounds to it
     fits = symmetry_fits(C)
@@ -143,6 +144,65 @@ def test_batched_cells_equal_single_cells_and_direct_equals_cg():
         rtol=1e-9,
         atol=1e-12,
     )
+
+
+@pytest.mark.parametrize("shape", [(8, 8, 8), (16, 8, 4), (16, 16)])
+def test_periodic_multigrid_equals_the_direct_solve(shape):
+    # no node fixed, χ up to a translation: C and its gradient are those of the pinned direct
+    # solve; at the default rtol 1e-6 C is within ~rtol² of it
+    x = torch.rand(shape, dtype=torch.float64, generator=torch.Generator().manual_seed(3))
+    x = x.requires_grad_(True)
+    Cd = homogenize(x, backend="pardiso")
+    (gd,) = torch.autograd.grad(Cd[0, 1] + Cd[-1, -1], x)
+    for rtol, tol in [(1e-6, 1e-11), (1e-11, 1e-13)]:
+        C = homogenize(x, backend="multigrid", rtol=rtol)
+        torch.testing.assert_close(
+            C.detach(), Cd.detach(), rtol=0, atol=tol * float(Cd.abs().max())
+        )
+    (g,) = torch.autograd.grad(C[0, 1] + C[-1, -1], x)  # first order in the CG error
+    torch.testing.assert_close(g, gd, rtol=0, atol=1e-10 * float(gd.abs().max()))
+
+
+def test_periodic_multigrid_laminate_matches_the_closed_form():
+    layers = torch.tensor([1.0, 0.0, 0.3, 1.0, 0.7, 0.0, 1.0, 0.5])
+    x = layers.reshape(1, 1, 8).expand(8, 8, 8).contiguous()  # layers normal to z
+    E, nu, void_E = 3.0, 0.3, 0.05
+    C = homogenize(x, E=E, nu=nu, void_E=void_E, backend="multigrid", rtol=1e-10)
+    Cs = [_base(void_E + float(v) * (E - void_E), nu, 3) for v in layers]
+    expected = _laminate(Cs, [1.0 / 8] * 8, 2)
+    torch.testing.assert_close(C, expected, rtol=1e-9, atol=1e-9 * float(C.abs().max()))
+
+
+def test_auto_picks_the_periodic_multigrid_for_3d_cells_that_halve():
+    from torchfem.homogenization import _choose_backend
+
+    assert _choose_backend("auto", (32, 32, 32)) == "multigrid"
+    assert _choose_backend("auto", (40, 40, 40)) == "multigrid"  # 40 → 20 → 10 → 5
+    assert _choose_backend("auto", (33, 33, 33)) == "pcg"  # odd: no coarsening
+    assert _choose_backend("auto", (8, 8, 8)) in ("pardiso", "splu")  # small: direct
+    assert _choose_backend("auto", (64, 64)) in ("pardiso", "splu")  # 2D stays direct
+    with pytest.raises(TorchFEMError, match="halve"):
+        homogenize(torch.ones(21, 21, 21), backend="multigrid")  # 27,783 dofs, no halving
+    torch.testing.assert_close(  # all-solid: every load is round-off, χ = 0
+        homogenize(torch.ones(8, 8, 8), backend="multigrid"),
+        _base(1.0, 0.3, 3),
+        rtol=1e-12,
+        atol=1e-12,
+    )
+
+
+def test_periodic_multigrid_gradient_passes_gradcheck():
+    # three parameters spread over an 8³ cell (two multigrid levels), float64, tight CG
+    g = torch.Generator().manual_seed(5)
+    base = 0.2 + 0.6 * torch.rand(8, 8, 8, dtype=torch.float64, generator=g)
+    modes = torch.rand(3, 8, 8, 8, dtype=torch.float64, generator=g) - 0.5
+    theta = torch.zeros(3, dtype=torch.float64, requires_grad=True)
+
+    def C(t):
+        x = base + 0.3 * torch.einsum("k,kijl->ijl", t, modes)
+        return homogenize(x, nu=0.25, void_E=0.05, backend="multigrid", rtol=1e-12)
+
+    assert torch.autograd.gradcheck(C, (theta,), eps=1e-6, atol=1e-8)
 
 
 @pytest.mark.parametrize("shape", [(3, 4), (2, 3, 2)])

@@ -16,8 +16,9 @@ def chebyshev_bounds(lvl: GridLevel, dtype, steps: int = 12) -> tuple[float, flo
     diag^-½ A diag^-½ (Ritz values approach the largest eigenvalue from below, hence the 10 %
     margin; the lower bound is a tenth of the upper, the part of the spectrum smoothed)."""
     g = torch.Generator(device="cpu").manual_seed(0)
-    v = torch.rand(lvl.n_dofs, generator=g, dtype=dtype).to(lvl.active.device)
-    v = v.reshape(*lvl.node_shape, lvl.dim, 1) * lvl.active[..., None]
+    # in the layout of the level's vectors (inv_diag's shape, one column)
+    v = torch.rand(lvl.inv_diag.shape, generator=g, dtype=dtype).to(lvl.active.device)
+    v = v[..., None] * lvl.active[..., None]
     sq = lvl.inv_diag.sqrt()[..., None]
     v = v / torch.linalg.vector_norm(v)
     alphas, betas = [], []

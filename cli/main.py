@@ -15,7 +15,15 @@ import os
 import sys
 import warnings
 
-COMMANDS = ("cli.info", "cli.verify", "cli.demo", "cli.export", "cli.render", "cli.homogenize")
+COMMANDS = (
+    "cli.info",
+    "cli.verify",
+    "cli.demo",
+    "cli.export",
+    "cli.render",
+    "cli.homogenize",
+    "cli.gamut",
+)
 RUNNERS: tuple[str, ...] = (
     "cli.run_material",
     "cli.run_compliance",

@@ -153,7 +153,7 @@ def le1(n_angle=24, n_radial=16, cell_type="quad", methods=("average", "extrapol
 
 def run_all() -> dict:
     """Every verification problem, keyed by problem name."""
-    out = {"cook": cook(), "cantilever": cantilever()}
+    out = {"cook": cook(), "cantilever": cantilever(), "le1": le1(48, 32)}
     try:
         from .modal import verification_frequencies
     except ImportError:

@@ -36,6 +36,8 @@ REFERENCES = {
     "frequency_4": _bending(2),
     "frequency_5": 1 / (4 * L) * math.sqrt(G * J / (RHO * IP)),
     "frequency_6": 1 / (4 * L) * math.sqrt(E / RHO),
+    # NAFEMS LE1 (Davies, Fenner & Lewis), the published sigma_yy at D in MPa
+    **{f"le1_syy_D_{m}": 92.7 for m in ("average", "extrapolate", "spr")},
 }
 # What docs/verification.md shows for each, as printed there.
 DOCS = {
@@ -48,6 +50,9 @@ DOCS = {
     "frequency_4": "0.311696",
     "frequency_5": "0.462823",
     "frequency_6": "0.793688",
+    "le1_syy_D_average": "85.295",
+    "le1_syy_D_extrapolate": "93.888",
+    "le1_syy_D_spr": "92.709",
 }
 
 
@@ -68,7 +73,7 @@ def test_json_is_one_object_and_exit_0(verified):
     assert verified.stderr == ""
     assert len(verified.stdout.splitlines()) == 1
     results = json.loads(verified.stdout)
-    assert sorted(results) == ["cantilever", "cook", "frequencies"]
+    assert sorted(results) == ["cantilever", "cook", "frequencies", "le1"]
     assert sorted(_entries(results)) == sorted(DOCS)
 
 

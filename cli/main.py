@@ -32,6 +32,7 @@ RUNNERS: tuple[str, ...] = (
     "cli.run_appearance",
     "cli.run_stress",
     "cli.run_strength",
+    "cli.run_twoscale",
 )
 
 

@@ -7,7 +7,16 @@ script or a CLI call pays only for the method it runs.
 
 from importlib import import_module
 
-METHODS = ("appearance", "compliance", "frequency", "mass", "material", "strength", "stress")
+METHODS = (
+    "appearance",
+    "compliance",
+    "frequency",
+    "mass",
+    "material",
+    "strength",
+    "stress",
+    "twoscale",
+)
 _RESULT = ("FORMAT_VERSION", "Result", "save")
 
 __all__ = [*_RESULT, *METHODS]

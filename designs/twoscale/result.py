@@ -225,14 +225,15 @@ def _outline(u: np.ndarray, scale: float):
 
 def deformed_png(result: TwoScaleResult) -> bytes:
     """The undeformed grid, the design's and the uniform start's deformed outlines and the
-    targets, displacements magnified so the largest target is a quarter of the height."""
+    targets (on the axes they weigh; a free axis follows the design), displacements magnified
+    so the largest target is a quarter of the height."""
     from matplotlib.figure import Figure
 
     u, t, w = result.displacement, result.target, result.target_weight
     nx, ny = u.shape[0] - 1, u.shape[1] - 1
     peak = float(np.abs(t[w > 0]).max()) if (w > 0).any() else float(np.abs(u).max())
     scale = 0.25 * ny / max(peak, 1e-30)
-    fig = Figure(figsize=(9, 9 * (ny * 2.2) / nx + 0.8), layout="constrained")
+    fig = Figure(figsize=(9, 9 * 1.9 * ny / nx + 1.0), layout="constrained")
     ax = fig.subplots()
     rest = _outline(np.zeros_like(u), 0)
     ax.fill(rest[:, 0], rest[:, 1], color="#eeeeee", label="undeformed")
@@ -241,13 +242,14 @@ def deformed_png(result: TwoScaleResult) -> bytes:
         line = _outline(disp, scale)
         ax.plot(line[:, 0], line[:, 1], style, lw=1.6, label=label)
     X, Y = np.meshgrid(np.arange(nx + 1), np.arange(ny + 1), indexing="ij")
+    goal = np.where(w > 0, t, u)[(w > 0).any(-1)]
     sel = (w > 0).any(-1)
-    ax.plot(X[sel] + scale * t[sel][:, 0] * (w[sel][:, 0] > 0),
-            Y[sel] + scale * t[sel][:, 1], ".", ms=4, color="k", label="targets")  # fmt: skip
+    ax.plot(X[sel] + scale * goal[:, 0], Y[sel] + scale * goal[:, 1], ".", ms=4, color="k",
+            label="targets")  # fmt: skip
     error = "" if result.target_error is None else f", target error {result.target_error:.3f}"
     ax.set_title(f"{result.problem.name}: displacements × {scale:.3g}{error}")
     ax.set_aspect("equal")
-    ax.legend(loc="upper left", fontsize=8, ncols=4)
+    fig.legend(loc="outside lower center", fontsize=8, ncols=4, frameon=False)
     ax.set_axis_off()
     return _png(fig)
 

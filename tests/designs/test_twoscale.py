@@ -246,3 +246,21 @@ def test_cli_errors(tmp_path, capsys, extra):
     assert exc.value.code != 0
     err = capsys.readouterr().err.strip()
     assert err and "\n" not in err and "Traceback" not in err
+
+
+# ------------------------------------------------------------------ the example
+def test_example_writes_a_printable_beam(tmp_path):
+    """docs/examples/plot_twoscale_beam.py at 16 × 4 cells: the loop lowers the target error,
+    every cell lies in the gamut, the tiling lowers the mismatch, the STL is watertight."""
+    from helpers import EXAMPLES, run_example
+
+    source = (EXAMPLES / "plot_twoscale_beam.py").read_text().split('"""', 2)[2]
+    lines = [ln for ln in source.splitlines() if ln.strip() and not ln.strip().startswith("#")]
+    assert len(lines) < 50
+    proc = run_example("plot_twoscale_beam.py", tmp_path, MPLBACKEND="Agg")
+    first, second = proc.stdout.strip().splitlines()[-2:]
+    assert float(first.split("target error ")[1].split(",")[0]) < 0.5
+    assert float(first.split("max phi ")[1]) <= 1e-9
+    before, after = (int(v) for v in second.split("mismatch ")[1].split(" voxels")[0].split(" -> "))
+    assert after < before and "watertight True" in second
+    assert (tmp_path / "beam.stl").stat().st_size > 0

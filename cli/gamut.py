@@ -39,7 +39,7 @@ def register(sub):
     b.add_argument("--samples", type=int, default=500, help="resampled cells per cycle")
     b.add_argument("--continuous", type=int, default=24,
                    help="inverse homogenizations per cycle")  # fmt: skip
-    b.add_argument("--mma-steps", type=int, default=30, help="MMA steps per inverse design")
+    b.add_argument("--mma-steps", type=int, default=40, help="MMA steps per inverse design")
     b.add_argument("--tol", type=float, default=0.01,
                    help="stop when the gamut volume grows by less than this fraction")  # fmt: skip
     b.add_argument("--seed", type=int, default=0, help="random seed")
@@ -135,8 +135,9 @@ def run_show(args) -> int:
     result = _summary(db)
     if args.png:
         from designs.twoscale.plots import gamut_png
+        from designs.twoscale.sdf import load_gamut
 
-        result["png"] = str(gamut_png(db, args.png))
+        result["png"] = str(gamut_png(db, args.png, load_gamut(args.database)))
     if args.json:
         emit(result, True)
     else:

@@ -32,6 +32,7 @@ __all__ = [
     "cubic_constants",
     "expand",
     "homogenize_small",
+    "repair",
     "n_triangle",
     "triangle_index",
     "triangle_of",
@@ -136,6 +137,43 @@ def small_pores(cells, min_size: int = 5) -> np.ndarray:
         labels, _ = ndimage.label(np.tile(~c, (3, 3)))
         sizes = np.bincount(labels.reshape(-1))
         out[k] = bool(sizes[np.unique(labels[r : 2 * r, r : 2 * r][~c])].min() < min_size)
+    return out
+
+
+def repair(cells, min_pore: int = 5) -> np.ndarray:
+    """Cells (b, r, r) bool made printable where a small change does it: pores of fewer than
+    ``min_pore`` voxels filled, both void voxels of every corner-only contact filled, and solid
+    pieces that do not reach the periodic neighbours removed. Every rule is the same in every
+    direction, so a D4-symmetric cell stays symmetric. The thresholded results of the
+    continuous step and the perturbed cells of the stochastic one go through it; what is still
+    invalid is then left out (:func:`connected`, :func:`corner_contacts`, :func:`small_pores`).
+    """
+    out = np.array(cells, dtype=bool)
+    r = out.shape[1]
+    for k, c in enumerate(out):
+        for _ in range(3):  # filling may create a contact and the reverse: a few rounds
+            labels, _ = ndimage.label(np.tile(~c, (3, 3)))
+            sizes = np.bincount(labels.reshape(-1))
+            centre = labels[r : 2 * r, r : 2 * r]
+            c = c | ((sizes[centre] < min_pore) & ~c)
+            a, b = c, np.roll(c, -1, axis=0)
+            d, e = np.roll(c, -1, axis=1), np.roll(b, -1, axis=1)
+            diag = (a & e & ~b & ~d) | (b & d & ~a & ~e)
+            if not diag.any():
+                break
+            # the window at (i, j) covers (i, j), (i+1, j), (i, j+1), (i+1, j+1): fill all four
+            fill = diag | np.roll(diag, 1, axis=0) | np.roll(diag, 1, axis=1)
+            c = c | fill | np.roll(np.roll(diag, 1, axis=0), 1, axis=1)
+        if c.any() and not c.all():
+            labels, _ = ndimage.label(np.tile(c, (3, 3)))
+            centre = labels[r : 2 * r, r : 2 * r]
+            spans = [
+                i for i in np.unique(centre[c])
+                if (labels[:r, r : 2 * r] == i).any() and (labels[2 * r :, r : 2 * r] == i).any()
+                and (labels[r : 2 * r, :r] == i).any() and (labels[r : 2 * r, 2 * r :] == i).any()
+            ]  # fmt: skip
+            c = np.isin(centre, spans) if spans else c
+        out[k] = c
     return out
 
 

@@ -22,9 +22,11 @@ One **cycle**:
    thresholded at 1/2 and homogenized again.
 4. Growth: the volume of ``Φ ≤ 0``; sampling stops when it grows by less than ``tol``.
 
-With void, cells whose solid is not one face-connected, load-carrying component, or that touch
-solid to solid by a corner only, are left out (the paper filters disconnected cells).
-Duplicates are dropped.
+With void, every new cell is first repaired where a small change does it
+(:func:`~designs.twoscale.cells.repair`: pores under ``min_pore`` voxels and corner-only contacts
+filled, solid islands removed); cells whose solid is still not one face-connected,
+load-carrying component, or that keep a corner-only contact or a small pore, are left out (the
+paper filters disconnected cells). Duplicates are dropped.
 """
 
 from __future__ import annotations
@@ -47,6 +49,7 @@ from .cells import (
     expand,
     homogenize_small,
     n_triangle,
+    repair,
     small_pores,
     triangle_of,
 )
@@ -67,10 +70,10 @@ class SamplingSettings:
     initial: int = 1000
     samples: int = 500
     continuous: int = 24
-    mma_steps: int = 30
+    mma_steps: int = 40
     cycles: int = 8
     tol: float = 0.01
-    step: float = 0.08  # target distance beyond the boundary (normalized units)
+    step: float = 0.2  # target distance beyond the boundary (normalized units)
     band: float = 0.1  # boundary band of the stochastic step (normalized units)
     density_weight: float = 1.0
     sdf_resolution: int = 16
@@ -134,6 +137,8 @@ class _Sampler:
     def add(self, tri: np.ndarray, origin: str, cycle: int) -> int:
         """Filter, deduplicate, homogenize and keep new cells; the number kept."""
         tri = np.asarray(tri, dtype=bool)
+        if self.s.is_void and len(tri):  # small fixes first (the same rule in every direction)
+            tri = triangle_of(repair(expand(tri, self.s.resolution), self.s.min_pore))
         keys = [t.tobytes() for t in np.packbits(tri, axis=1)]
         fresh, batch_keys = [], set()
         for i, k in enumerate(keys):
@@ -302,7 +307,10 @@ def build_database(
     start = time.perf_counter()
     smp = _Sampler(s, callback)
     history = []
-    smp.add(smp.random_cells(s.initial), "random", 0)
+    for _ in range(20):  # random cells until `initial` of them are valid (or 20 rounds)
+        if len(smp.props) >= s.initial:
+            break
+        smp.add(smp.random_cells(2 * (s.initial - len(smp.props))), "random", 0)
     if len(smp.props) < 2:
         raise TorchFEMError(
             f"{len(smp.props)} of {s.initial} random cells are valid microstructures: "

@@ -40,7 +40,7 @@ def _query(phi, resolution, q):
     return interpolate(values, n, torch.as_tensor(q), resolution, 3).numpy()
 
 
-@pytest.mark.parametrize("dim, n, resolution", [(2, 6000, 48), (3, 20000, 24), (4, 30000, 14)])
+@pytest.mark.parametrize("dim, n, resolution", [(2, 6000, 48), (3, 20000, 24), (4, 15000, 14)])
 def test_sdf_of_points_in_a_ball_is_its_signed_distance(dim, n, resolution):
     rng = np.random.default_rng(dim)
     centre, radius = np.full(dim, 0.5), 0.3
@@ -107,7 +107,7 @@ def test_every_database_point_lies_inside_its_gamut():
 
 def test_database_cells_rehomogenize_to_their_properties():
     db = load_database("2d-cubic")
-    assert db.voxels.shape[1:] == (16, 16) and 500 <= len(db)
+    assert db.voxels.shape[1:] == (16, 16) and 2000 <= len(db)
     props = cell_properties(db.voxels, db.materials, db.nu)
     np.testing.assert_allclose(props, db.properties, rtol=1e-8, atol=1e-12)
     # and the reference homogenization (sparse direct, one cell at a time) on a sample

@@ -32,6 +32,8 @@ PYTEST_ARGS ?= -n auto --dist worksteal
 test: $(STAMP)
 	$(BIN)/python -m pytest -q $(PYTEST_ARGS)
 
+# the site, strict; its gallery runs docs/examples/plot_*.py at full size (the published site);
+# TORCHFEM_EXAMPLE_SMALL=1 make docs runs them at the tests' reduced size (CI: .ci/run)
 docs: $(STAMP)
 	NO_MKDOCS_2_WARNING=1 $(BIN)/mkdocs build --strict
 

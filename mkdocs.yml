@@ -2,6 +2,12 @@ site_name: torchfem
 site_description: Differentiable finite elements in PyTorch for computational design and fabrication
 repo_name: torchfem
 docs_dir: docs
+# the gallery's bookkeeping (mkdocs-gallery's checksums, code objects, timings) stays out of the site
+exclude_docs: |
+  gallery/*.md5
+  gallery/*_codeobj.pickle
+  gallery/size.txt
+  gallery/mg_execution_times.md
 strict: true
 theme:
   name: material
@@ -23,6 +29,17 @@ markdown_extensions:
   - pymdownx.highlight
 plugins:
   - search
+  # docs/examples/plot_*.py run at build time, each a page of docs/gallery/ (generated, ignored
+  # by git) with its pictures and files; TORCHFEM_EXAMPLE_SMALL=1 runs them at the tests' size
+  - gallery:
+      conf_script: docs/hooks/gallery_conf.py
+      examples_dirs: docs/examples
+      gallery_dirs: docs/gallery
+      filename_pattern: /plot_
+      ignore_pattern: /(?!plot_)[^/]*\.py$
+      within_subsection_order: FileNameSortKey
+      abort_on_example_error: true
+      show_memory: false
   - mkdocstrings:
       handlers:
         python:
@@ -45,6 +62,7 @@ extra_javascript:
   - assets/mathjax/tex-mml-chtml.js
 nav:
   - Home: index.md
+  - Gallery: gallery
   - User guide:
       - Getting started: guide/getting-started.md
       - Result directories: results.md

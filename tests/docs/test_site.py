@@ -1,10 +1,12 @@
 """The documentation site as a reader sees it.
 
-The site is built once (``mkdocs build --strict`` into a temporary folder), served on a local
-port, and its pages are opened in headless Chromium (``--dump-dom``: the DOM after the page's
-scripts ran). Checked: every formula is typeset by the MathJax the site serves itself (no raw
-``\\(``/``\\[`` left, no TeX error, nothing fetched from outside), the API pages' doctest
-examples are code blocks, and the home page's example runs and prints what it says.
+The site is built once (``mkdocs build --strict`` from a copy of mkdocs.yml and docs/ in a
+temporary folder, its gallery at the reduced size of CI, ``TORCHFEM_EXAMPLE_SMALL=1``), served on
+a local port, and its pages are opened in headless Chromium (``--dump-dom``: the DOM after the
+page's scripts ran). Checked: every formula is typeset by the MathJax the site serves itself (no
+raw ``\\(``/``\\[`` left, no TeX error, nothing fetched from outside), the API pages' doctest
+examples are code blocks, the home page's example runs and prints what it says, and every
+gallery page shows the pictures its example drew (the glockenspiel's also plays its WAV).
 
 Chromium is Debian's ``chromium`` package (``.ci/run`` installs it); without it the browser
 checks skip and say so.
@@ -26,7 +28,7 @@ from pathlib import Path
 
 import pytest
 
-pytestmark = pytest.mark.slow  # about 25 s: a site build and six pages in a browser
+pytestmark = pytest.mark.slow  # a site build with its gallery (2-3 CPU-minutes), pages in a browser
 
 ROOT = Path(__file__).resolve().parents[2]
 BROWSERS = ("chromium", "chromium-browser", "google-chrome", "google-chrome-stable")
@@ -49,15 +51,26 @@ def _browser() -> str:
 
 @pytest.fixture(scope="module")
 def site(tmp_path_factory) -> Path:
-    """The site, built once for this module with ``mkdocs build --strict``."""
+    """The site, built once for this module with ``mkdocs build --strict``. It builds from a
+    copy of mkdocs.yml and docs/ (the packages linked in), so the gallery the build generates
+    lands in the copy and the working tree's docs/gallery, perhaps of the other size, is left
+    alone."""
     pytest.importorskip("mkdocs", reason="the docs extra is not installed")
-    out = tmp_path_factory.mktemp("site")
-    env = {**os.environ, "NO_MKDOCS_2_WARNING": "1"}
+    work = tmp_path_factory.mktemp("docs")
+    shutil.copy(ROOT / "mkdocs.yml", work)
+    shutil.copytree(
+        ROOT / "docs", work / "docs", ignore=shutil.ignore_patterns("gallery", "__pycache__")
+    )
+    for package in ("torchfem", "designs", "fabrication", "cli"):
+        (work / package).symlink_to(ROOT / package, target_is_directory=True)
+    out = work / "site"
+    env = {**os.environ, "NO_MKDOCS_2_WARNING": "1", "TORCHFEM_EXAMPLE_SMALL": "1"}
+    env.pop("TORCHFEM_EXAMPLE_OUT", None)  # each example writes beside its page
     build = subprocess.run(
         [sys.executable, "-m", "mkdocs", "build", "--strict", "-q", "-d", str(out)],
-        cwd=ROOT, env=env, capture_output=True, text=True, timeout=300,
+        cwd=work, env=env, capture_output=True, text=True, timeout=1500,
     )  # fmt: skip
-    assert build.returncode == 0, build.stdout + build.stderr
+    assert build.returncode == 0, build.stdout[-5000:] + build.stderr[-5000:]
     return out
 
 
@@ -256,6 +269,52 @@ def test_home_page_example_runs(site, dom):
     html = (site / "index.html").read_text(encoding="utf-8")
     for image in re.findall(r'<img [^>]*src="([^"]+)"', html):
         assert (site / image).is_file(), image
-    assert re.search(r'<img [^>]*src="images/', html)
+    assert re.search(r'<img [^>]*src="gallery/plot_lbracket_bridge/', html)  # the example's
     for page in ("compliance/", "appearance/", "material/", "frequency/", "mass/", "domain/"):
         assert f'href="{page}"' in html, page
+
+
+# The issue's capabilities, one gallery page each (more may come; each must show its pictures)
+GALLERY = (
+    "plot_mbb", "plot_lbracket_bridge", "plot_cantilever3d", "plot_material_l0_vs_l2",
+    "plot_appearance_bridge", "plot_appearance_scenarios", "plot_glockenspiel", "plot_bell",
+    "plot_make_it_stand", "plot_stress_lbracket",
+)  # fmt: skip
+
+
+def test_gallery_pages_show_the_pictures_their_examples_drew(site):
+    from matplotlib.image import imread
+
+    built = site.parent / "docs" / "examples"  # the copy the site was built from
+    examples = sorted(path.stem for path in built.glob("plot_*.py"))
+    assert set(GALLERY) <= set(examples), set(GALLERY) - set(examples)
+    index = (site / "gallery" / "index.html").read_text(encoding="utf-8")
+    problems = []
+    for name in examples:
+        page = site / "gallery" / name / "index.html"
+        if not page.is_file() or f'href="{name}/"' not in index:
+            problems.append(f"{name}: no page in the gallery")
+            continue
+        sources = re.findall(r'<img [^>]*src="([^"]+)"', page.read_text(encoding="utf-8"))
+        drawn = [src for src in sources if f"mkd_glr_{name}_" in src]
+        if not drawn:
+            problems.append(f"{name}: shows no picture its example drew")
+        for src in drawn:
+            path = page.parent / src
+            if not path.is_file():
+                problems.append(f"{name}: {src} is not in the site")
+            elif imread(path)[..., :3].std() < 0.02:
+                problems.append(f"{name}: {src} is blank")
+    assert not problems, "\n".join(problems)
+
+
+def test_glockenspiel_page_plays_the_wav_its_example_wrote(site, dom):
+    from scipy.io import wavfile
+
+    page = site / "gallery" / "plot_glockenspiel" / "index.html"
+    sources = re.findall(r'<audio [^>]*src="([^"]+)"', page.read_text(encoding="utf-8"))
+    assert "melody.wav" in sources, sources
+    for src in sources:
+        rate, pcm = wavfile.read(page.parent / src)  # served beside the page
+        assert rate == 44100 and len(pcm) > rate, src
+    assert "<audio" in dom("gallery/plot_glockenspiel/")

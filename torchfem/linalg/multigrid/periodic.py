@@ -22,6 +22,7 @@ inside a float64 flexible CG.
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass
 
@@ -29,6 +30,7 @@ import torch
 
 from ...errors import TorchFEMError, UnderConstrainedError
 from ..backends import pcg
+from ..pattern import SparsePattern
 from .smoother import chebyshev_bounds, chebyshev_smooth
 from .structured import corner_offsets, group_children, local_prolongations
 
@@ -42,10 +44,10 @@ def wrap(u: torch.Tensor, d: int) -> torch.Tensor:
     return u
 
 
-def fold(y: torch.Tensor, d: int) -> torch.Tensor:
+def fold(y: torch.Tensor, d: int, first: int = 1) -> torch.Tensor:
     """Inverse of :func:`wrap` for sums: (dim, *(n + 1), k) to (dim, *shape, k), the last layer
-    of each axis added onto the first."""
-    for a in range(1, d + 1):
+    of each axis added onto the first; the d spatial axes start at axis ``first``."""
+    for a in range(first, first + d):
         n = y.shape[a] - 1
         body = y.narrow(a, 0, n)
         body.narrow(a, 0, 1).add_(y.narrow(a, n, 1))
@@ -105,6 +107,8 @@ class PeriodicLevel:
     bounds: tuple[float, float] = (0.0, 0.0)
     chol: torch.Tensor | None = None
     pin: torch.Tensor | None = None  # coarsest level: node 0's dofs, pinned
+    conv_weight: torch.Tensor | None = None  # Ke as a 2^d convolution, see apply
+    csr: torch.Tensor | None = None  # coarse levels: the assembled operator, see assemble
 
     @property
     def n_dofs(self) -> int:
@@ -125,8 +129,41 @@ class PeriodicLevel:
 
     def apply(self, u: torch.Tensor) -> torch.Tensor:
         """K u on node arrays (dim, *shape, k)."""
+        if self.csr is not None:
+            return (self.csr @ u.reshape(self.n_dofs, -1)).reshape(u.shape)
+        if self.conv_weight is not None:
+            return self._apply_conv(u)
         ue = periodic_gather(u, self.shape, self.offsets)
         return periodic_scatter(self.element_apply(ue), self.shape, self.offsets)
+
+    def assemble(self) -> None:
+        """Keep the per-cell matrices also as one sparse CSR matrix: a coarse level's products
+        then cost one sparse mat-mat instead of a batch of small (kd × kd) ones (16³ × 6 cases,
+        float32, one thread: 0.8 ms against 7.6 ms)."""
+        pattern, slot = _csr_pattern(self.shape, self.dim, tuple(map(tuple, self.offsets)))
+        values = self.cells.new_zeros(pattern.nnz).index_add_(0, slot, self.cells.reshape(-1))
+        self.csr = pattern.torch(values)
+
+    def use_convolution(self) -> None:
+        """Apply the shared ``Ke`` as one convolution with a 2^d kernel (kd outputs, dim
+        inputs), periodic padding: in float32 on the CPU about twice as fast as the gather and
+        GEMM (oneDNN; 32³ × 6 cases, one thread: 16 ms against 30 ms); float64 convolutions
+        are slow there, so the float64 operator keeps the GEMM."""
+        d, nn = self.dim, len(self.offsets)
+        W = self.Ke.new_zeros(nn * d, d, *(2,) * d)
+        for c, o in enumerate(self.offsets):
+            W[(slice(None), slice(None), *o)] = self.Ke[:, c * d : (c + 1) * d]
+        self.conv_weight = W
+
+    def _apply_conv(self, u: torch.Tensor) -> torch.Tensor:
+        d, shape = self.dim, self.shape
+        x = torch.nn.functional.pad(u.movedim(-1, 0), (0, 1) * d, mode="circular")
+        conv = getattr(torch.nn.functional, f"conv{d}d")
+        y = conv(x, self.conv_weight) * self.scale.reshape(shape)  # (k, kd, *shape)
+        out = y.new_zeros(y.shape[0], d, *(n + 1 for n in shape))
+        for c, o in enumerate(self.offsets):
+            out[(slice(None), *_slices(o, shape))] += y[:, c * d : (c + 1) * d]
+        return fold(out, d, first=2).movedim(0, -1)
 
     def finish(self) -> None:
         if self.cells is not None:
@@ -143,9 +180,28 @@ class PeriodicLevel:
             k: (None if getattr(self, k) is None else getattr(self, k).to(dtype))
             for k in ("Ke", "scale", "cells", "inv_diag", "chol")
         }
-        return PeriodicLevel(
+        new = PeriodicLevel(
             self.shape, self.dim, self.offsets, bounds=self.bounds, pin=self.pin, **c
         )
+        if self.csr is not None:
+            new.assemble()
+        return new
+
+
+@functools.lru_cache(maxsize=16)
+def _csr_pattern(shape, dim, offsets) -> tuple[SparsePattern, torch.Tensor]:
+    """The CSR pattern of a periodic grid's operator and the slot of every element-matrix entry
+    (C order over cells, rows, columns), kept per shape."""
+    n = math.prod(shape) * dim
+    ids = torch.arange(n).reshape(dim, *shape, 1)
+    dofs = periodic_gather(ids, shape, [list(o) for o in offsets])[..., 0].T  # (m, kd)
+    kd = dofs.shape[1]
+    lin = (dofs[:, :, None] * n + dofs[:, None, :]).reshape(-1)
+    uniq, slot = torch.unique(lin, return_inverse=True)  # sorted: row-major
+    rows, col = uniq // n, uniq % n
+    crow = torch.zeros(n + 1, dtype=torch.long)
+    crow[1:] = torch.cumsum(torch.bincount(rows, minlength=n), 0)
+    return SparsePattern(crow, col, rows, n), slot.reshape(dofs.shape[0] * kd * kd)
 
 
 def _coarsen(lvl: PeriodicLevel, P: torch.Tensor) -> PeriodicLevel:
@@ -161,6 +217,7 @@ def _coarsen(lvl: PeriodicLevel, P: torch.Tensor) -> PeriodicLevel:
     Kc = 0.5 * (Kc + Kc.transpose(1, 2))
     new = PeriodicLevel(tuple(n // 2 for n in lvl.shape), lvl.dim, lvl.offsets, cells=Kc)
     new.finish()
+    new.assemble()
     return new
 
 
@@ -248,6 +305,8 @@ class PeriodicMultigrid:
         self.levels = [
             lvl if self.precision == self.dtype else lvl.to(self.precision) for lvl in levels
         ]
+        if self.precision == torch.float32 and len(self.levels) > 1:
+            self.levels[0].use_convolution()
         self.info: dict = {"levels": len(levels), "shapes": [lvl.shape for lvl in levels]}
 
     def _cycle(self, i: int, b: torch.Tensor) -> torch.Tensor:

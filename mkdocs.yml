@@ -73,6 +73,7 @@ nav:
       - Stresses and loads: stresses.md
       - Modal analysis: modal.md
       - Periodic homogenization: homogenization.md
+      - Microstructure gamuts: gamut.md
       - Topology optimization toolkit: topopt.md
   - Designs:
       - The design domain: domain.md

@@ -17,7 +17,7 @@ import argparse  # noqa: E402
 import json  # noqa: E402
 from pathlib import Path  # noqa: E402
 
-SHIPPED = dict(initial=1500, samples=700, continuous=32, mma_steps=40, cycles=12, seed=0)
+SHIPPED = dict(initial=1500, samples=700, continuous=32, mma_steps=40, cycles=12, tol=0.01, seed=0)
 
 
 def main():
@@ -27,7 +27,7 @@ def main():
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--out", default=str(NAMES["2d-cubic"]))
     for key, value in SHIPPED.items():
-        ap.add_argument(f"--{key.replace('_', '-')}", type=int, default=value)
+        ap.add_argument(f"--{key.replace('_', '-')}", type=type(value), default=value)
     args = ap.parse_args()
     options = {k: getattr(args, k) for k in SHIPPED}
     db = build_database(**options, progress=True, callback=lambda r: print(json.dumps(r)))

@@ -81,7 +81,7 @@ def triangle_of(cells) -> np.ndarray:
     index = triangle_index(r).reshape(-1)
     first = np.zeros(n_triangle(r), dtype=np.int64)
     first[index[::-1]] = np.arange(r * r)[::-1]  # one voxel of each class
-    return cells.reshape(len(cells), -1)[:, first]
+    return cells.reshape(len(cells), r * r)[:, first]
 
 
 # ---------------------------------------------------------------------------- validity filters
@@ -119,7 +119,7 @@ def corner_contacts(cells) -> np.ndarray:
     a, b = c, np.roll(c, -1, axis=1)
     d, e = np.roll(c, -1, axis=2), np.roll(np.roll(c, -1, axis=1), -1, axis=2)
     diag = (a & e & ~b & ~d) | (b & d & ~a & ~e)
-    return diag.reshape(len(c), -1).any(axis=1)
+    return diag.any(axis=(1, 2))
 
 
 def small_pores(cells, min_size: int = 5) -> np.ndarray:
@@ -242,7 +242,7 @@ def homogenize_small(
     d = s.detach()
     mirrored = bool((d == d.flip(1)).all() and (d == d.flip(2)).all())
     solve = _MirrorSolve(shape, K0, cell) if mirrored else _DenseSolve(K0, cell)
-    flat = s.reshape(len(s), -1)
+    flat = s.reshape(len(s), shape[0] * shape[1])
     out = [_Homogenize.apply(part, K0, cell, solve) for part in flat.split(chunk)]
     return torch.cat(out) if out else s.new_zeros(0, 3, 3)
 

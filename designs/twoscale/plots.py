@@ -49,7 +49,7 @@ def extreme_cells(database, n: int = 6) -> list[tuple[str, int]]:
     return picks[:n]
 
 
-def gamut_figure(database, gamut=None, *, width: float = 12.0, density: float = 0.6):
+def gamut_figure(database, gamut=None, *, width: float = 10.0, density: float = 0.6):
     """A matplotlib Figure like the paper's Figs. 3, 6 and 7: E against ν coloured by density
     (the projection of the gamut), E against density with the SIMP law ρ³ and the isotropic
     Hashin–Shtrikman upper bound on E, the gamut SDF's slice ``Φ ≤ 0`` at one density (some G)
@@ -59,17 +59,17 @@ def gamut_figure(database, gamut=None, *, width: float = 12.0, density: float = 
     p = np.asarray(database.properties)
     rho, E, nu = p[:, 0], p[:, 1], p[:, 2]
     order = np.argsort(rho)
-    fig = Figure(figsize=(width, width * 0.62), layout="constrained")
+    fig = Figure(figsize=(width, width * 0.7), layout="constrained")
     top, bottom = fig.subfigures(2, 1, height_ratios=[2.4, 1])
     a, b, c = top.subplots(1, 3)
     picks = extreme_cells(database)
     sc = a.scatter(nu[order], E[order], c=rho[order], s=3, cmap="viridis", vmin=0, vmax=1,
                    linewidths=0)  # fmt: skip
     for k, (_, i) in enumerate(picks):
-        a.annotate(str(k + 1), (nu[i], E[i]), fontsize=8, color="C3", weight="bold")
+        a.annotate(str(k + 1), (nu[i], E[i]), fontsize=11, color="C3", weight="bold")
     a.set_xlabel("Poisson's ratio ν")
     a.set_ylabel("Young's modulus E / E₀")
-    a.set_title(f"{len(p):,} cells of {database.resolution}² voxels", fontsize=10)
+    a.set_title(f"{len(p):,} cells of {database.resolution}² voxels", fontsize=11)
     top.colorbar(sc, ax=a, label="density ρ")
     b.scatter(rho, E, s=3, c="0.35", linewidths=0, label="database cells")
     f = np.linspace(0, 1, 101)
@@ -79,7 +79,7 @@ def gamut_figure(database, gamut=None, *, width: float = 12.0, density: float = 
     b.plot(f, f**3, "C0--", lw=1.2, label="SIMP E = ρ³")
     b.set_xlabel("density ρ")
     b.set_ylabel("Young's modulus E / E₀")
-    b.legend(fontsize=8, loc="upper left")
+    b.legend(fontsize=9, loc="upper left")
     b.set_xlim(0, 1)
     b.set_ylim(0, 1.02 * stiff)
     if gamut is not None:
@@ -90,7 +90,7 @@ def gamut_figure(database, gamut=None, *, width: float = 12.0, density: float = 
     for k, (ax, (label, i)) in enumerate(zip(np.atleast_1d(cells), picks, strict=True)):
         tile = np.tile(database.voxels[i], (2, 2))  # 2 × 2 periods
         ax.imshow(tile.T, origin="lower", cmap="gray_r", vmin=0, vmax=1, interpolation="nearest")
-        ax.set_title(f"{k + 1}: {label}\nρ={rho[i]:.2f} E={E[i]:.3f} ν={nu[i]:.2f}", fontsize=8)
+        ax.set_title(f"{k + 1}: {label}\nρ={rho[i]:.2f} E={E[i]:.3f} ν={nu[i]:.2f}", fontsize=9)
         ax.set_xticks([])
         ax.set_yticks([])
     return fig
@@ -115,14 +115,17 @@ def _sdf_slice(ax, database, gamut, density):
     ax.scatter(p[near, 2], p[near, 1], s=5, c="k", linewidths=0)
     ax.set_xlabel("Poisson's ratio ν")
     ax.set_ylabel("Young's modulus E / E₀")
-    ax.set_title(f"the SDF: Φ ≤ 0 at ρ = {density:g} (for some G)\n"
-                 f"dots: the cells with |ρ − {density:g}| < 0.03", fontsize=9)  # fmt: skip
+    ax.set_title(f"SDF: Φ ≤ 0 at ρ = {density:g} (some G)\n"
+                 f"dots: cells with |ρ − {density:g}| < 0.03", fontsize=10)  # fmt: skip
 
 
-def gamut_png(database, path, gamut=None, *, dpi: int = 110) -> Path:
+def gamut_png(database, path, gamut=None, *, dpi: int = 100) -> Path:
     """Write :func:`gamut_figure` as a PNG at ``path`` (atomically); the path."""
+    from matplotlib import rc_context
+
     from torchfem.io import write_atomic
 
     buf = io.BytesIO()
-    gamut_figure(database, gamut).savefig(buf, format="png", dpi=dpi)
+    with rc_context({"font.size": 11}):  # legible at the width a docs page shows it
+        gamut_figure(database, gamut).savefig(buf, format="png", dpi=dpi)
     return write_atomic(path, buf.getvalue())

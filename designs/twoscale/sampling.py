@@ -310,7 +310,8 @@ def build_database(
     for _ in range(20):  # random cells until `initial` of them are valid (or 20 rounds)
         if len(smp.props) >= s.initial:
             break
-        smp.add(smp.random_cells(2 * (s.initial - len(smp.props))), "random", 0)
+        spare = 2 if s.is_void else 1  # with void, about half the random cells are invalid
+        smp.add(smp.random_cells(spare * (s.initial - len(smp.props))), "random", 0)
     if len(smp.props) < 2:
         raise TorchFEMError(
             f"{len(smp.props)} of {s.initial} random cells are valid microstructures: "

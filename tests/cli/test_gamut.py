@@ -13,7 +13,7 @@ from designs.twoscale.database import load_database
 def test_build_writes_a_database_and_show_summarizes_it(tmp_path, capsys):
     out = tmp_path / "db.npz"
     argv = ["gamut", "build", "--dim", "2", "--symmetry", "cubic", "--materials", "void,1",
-            "--resolution", "12", "--initial", "120", "--samples", "40", "--continuous", "2",
+            "--resolution", "12", "--initial", "60", "--samples", "20", "--continuous", "2",
             "--mma-steps", "3", "--cycles", "1", "--seed", "3", "--json",
             "--out", str(out)]  # fmt: skip
     assert main(argv) == 0

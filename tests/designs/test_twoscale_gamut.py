@@ -91,7 +91,7 @@ def test_phi_batched_device_agnostic_and_outside_is_positive():
     u = torch.rand(200_000, 4, dtype=torch.float64)
     phi = g.phi(g.lower + u * (g.upper - g.lower))
     assert phi.shape == (200_000,) and torch.isfinite(phi).all()
-    p32 = torch.as_tensor(load_database("2d-cubic").properties[:5], dtype=torch.float32)
+    p32 = torch.tensor(load_database("2d-cubic").properties[:5], dtype=torch.float32)
     assert g.phi(p32).dtype == torch.float32
     # stiffer than the solid, or denser than 1: outside
     bad = torch.tensor([[0.5, 1.2, 0.3, 0.1], [1.3, 0.5, 0.3, 0.2]], dtype=torch.float64)
@@ -101,7 +101,7 @@ def test_phi_batched_device_agnostic_and_outside_is_positive():
 # ---------------------------------------------------------------------------- the database
 def test_every_database_point_lies_inside_its_gamut():
     db, g = load_database("2d-cubic"), load_gamut("2d-cubic")
-    phi = g.phi(torch.as_tensor(db.properties))
+    phi = g.phi(torch.tensor(db.properties))
     assert float(phi.max()) <= 0.5 * g.h, float(phi.max())
 
 
@@ -168,8 +168,8 @@ def test_database_moduli_obey_the_hashin_shtrikman_upper_bounds():
     # bound, and 3.4 % below once each voxel is 2 × 2 elements; within 3 % at 16²
     assert bulk.max() < 1.03 and trace.max() < 1.03, (bulk.max(), trace.max())
     # and below the bounds where resolved: nested refinement only lowers those energies, so
-    # refining the cells within 3 % of a bound checks every cell
-    near = np.flatnonzero((bulk > 0.97) | (trace > 0.97))
+    # refining the cells at or above a bound at 16² checks every cell
+    near = np.flatnonzero((bulk > 0.999) | (trace > 0.999))
     fine = np.kron(db.voxels[near], np.ones((1, 2, 2), bool))
     bulk2, trace2 = _bound_ratios(cell_properties(fine, db.materials, db.nu), db.materials, db.nu)
     assert (bulk2 < 1).all() and (trace2 < 1).all(), (bulk2.max(), trace2.max())
@@ -188,11 +188,15 @@ def test_sampler_grows_the_gamut_and_records_provenance():
     assert {"random", "resampled"} <= set(origin)
     assert (db.cycle[origin == "random"] == 0).all() and (db.cycle[origin != "random"] > 0).all()
     # the two-material case: no connectivity filter, the soft phase carries load
-    two = build_database(initial=60, samples=0, continuous=0, cycles=0, resolution=8,
-                         sdf_resolution=8, materials=(1e-3, 1.0), nu=0.48,
-                         progress=False)  # fmt: skip
+    two = build_database(initial=60, samples=20, continuous=2, mma_steps=3, cycles=1,
+                         resolution=8, sdf_resolution=8, materials=(1e-3, 1.0), nu=0.48,
+                         tol=-1.0, progress=False)  # fmt: skip
     assert two.materials == (1e-3, 1.0) and two.nu == 0.48 and not two.is_void
-    assert (two.properties[:, 1] > 1e-3 * 0.99).all()
+    assert (two.provenance["origin"] == "random").sum() == 60
+    # every cell at least as stiff as the soft phase and at most the stiff one (Reuss, Voigt)
+    rho, E = two.properties[:, 0], two.properties[:, 1]
+    assert (E >= 1 / (rho / 1.0 + (1 - rho) / 1e-3) * (1 - 1e-9)).all()
+    assert (E <= rho + (1 - rho) * 1e-3).all()
 
 
 def test_save_load_round_trip_and_nearest(tmp_path):
@@ -206,14 +210,14 @@ def test_save_load_round_trip_and_nearest(tmp_path):
     assert back.materials == part.materials and back.info == part.info
     np.testing.assert_array_equal(back.origin, part.origin)
     g2 = load_gamut(path)  # the stored field (float32 on disk)
-    p = torch.as_tensor(part.properties)
+    p = torch.tensor(part.properties)
     torch.testing.assert_close(g2.phi(p), g.phi(p), atol=1e-6, rtol=0)
     g.save(tmp_path / "g.npz")
     torch.testing.assert_close(load_gamut(tmp_path / "g.npz").phi(p), g.phi(p), atol=1e-6, rtol=0)
     assert [f.name for f in tmp_path.iterdir()] != [] and not list(tmp_path.glob(".*"))
     idx, dist = part.nearest(part.properties[[3, 9]], k=2, return_distance=True)
     assert idx.shape == (2, 2) and list(idx[:, 0]) == [3, 9] and (dist[:, 0] == 0).all()
-    assert part.nearest(torch.as_tensor(part.properties[:4]), 1).shape == (4, 1)
+    assert part.nearest(torch.tensor(part.properties[:4]), 1).shape == (4, 1)
 
 
 def test_bad_inputs_raise_clear_errors(tmp_path):

@@ -8,6 +8,16 @@ the factorization reuse, time and time per factorization.
     .venv/bin/python benchmarks/bench_material.py [--cases bar0 bar1 bar2 figure] [--json]
         [--reuse auto|on|off] [--observability] [--out DIR] [--plot PNG]
 
+``--targets fine`` fits targets from an independent solve instead of the model's own: the mesh
+with every hexahedron split 2 × 2 × 2, ``--noise`` Gaussian noise of that relative level (σ per
+component over the largest displacement; 0.01 = 1 %) drawn with ``--seed``; ``--mu discrepancy``
+chooses μ by the discrepancy principle (misfit ≤ τ · noise, Problem.tau = 1.05) instead of the
+default μ. Such rows also print ε_u against the noise-free fine targets (``eps_u_clean``), the
+chosen μ and the μ search's trials. docs/reproducing.md lists the commands of its rows:
+
+    .venv/bin/python benchmarks/bench_material.py --cases bar0 bar1 bar2 --targets fine \
+        --noise 0.01 --mu discrepancy
+
 ``--observability`` instead measures how well the bar's data see each element (docs/material.md,
 "Why ε_E is large"): the ε_u of the ground truth with one element's (or one cross-section's)
 modulus multiplied by 1.7, i.e. a 70 % error in E there.
@@ -49,14 +59,31 @@ PAPER = {  # eps_u, time_s
 EXTRA_CASES = ("figure_l2",)
 
 
-def case(name: str, height: int):
+def case(name: str, height: int, targets: str = "model", noise: float = 0.0, seed: int = 0):
     """The problem of a case with the default weights (μ, r_p per observed component and per
-    adjacent pair, ``Problem.weights = "mean"``)."""
+    adjacent pair, ``Problem.weights = "mean"``); the bar's targets from ``targets`` ("model" or
+    "fine") with ``noise``."""
     if name.startswith("bar"):
-        return bar_problem(int(name[3:]))
+        return bar_problem(int(name[3:]), targets=targets, noise=noise, seed=seed)
+    if targets != "model" or noise:
+        raise SystemExit("--targets fine and --noise are implemented for the bar cases")
     if name == "figure_l2":
         return figure_problem(height, regularization="l2", mu=2e-5)
     return figure_problem(height, extra_sets=2 if name == "figure2" else 0)
+
+
+def eps_u_clean(problem, result, name: str, args) -> float:
+    """ε_u of the result against the same targets without noise (the data's own ε_u for a
+    noise-free run)."""
+    from designs.material.fidelity import Fidelity
+    from designs.material.metrics import displacement_errors
+
+    if not args.noise:
+        return result.eps_u_max
+    clean = case(name, args.height, args.targets, 0.0)
+    fid = Fidelity(clean)
+    u = fid.displacements(result.E / clean.e_ref)
+    return max(displacement_errors(fid.observed(u), fid.targets))
 
 
 def observability(extra: int, factor: float = 1.7) -> dict:
@@ -114,6 +141,11 @@ def main(argv=None) -> int:
         action="store_true",
         help="per-element sensitivity of the bar's data instead of the runs",
     )
+    ap.add_argument("--targets", choices=("model", "fine"), default="model")
+    ap.add_argument("--noise", type=float, default=0.0, help="relative noise level (0.01: 1 %%)")
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--mu", default=None, help="a number, or 'discrepancy' (needs --noise)")
+    ap.add_argument("--penalty-growth", type=float, default=None, help="Settings.penalty_growth")
     ap.add_argument("--out", help="also save each case's E (Pa) as OUT/<case>_E.npy")
     ap.add_argument(
         "--plot",
@@ -140,8 +172,14 @@ def main(argv=None) -> int:
         return 0
     rows, figures = [], []
     for name in args.cases:
-        problem = case(name, args.height)
-        r = run(problem, Settings())
+        problem = case(name, args.height, args.targets, args.noise, args.seed)
+        if args.mu == "discrepancy":
+            problem = problem.replace(mu_rule="discrepancy")
+        elif args.mu is not None:
+            problem = problem.replace(mu=float(args.mu))
+        extra = {} if args.penalty_growth is None else {"penalty_growth": args.penalty_growth}
+        r = run(problem, Settings(progress=False, **extra))
+        h = r.history
         if problem.grid is not None:
             figures.append((name, r))
         paper_eps, paper_t = PAPER.get(name, (None, None))
@@ -169,6 +207,14 @@ def main(argv=None) -> int:
                 "mu_sum": r.summary()["mu_sum"],
                 "r_p_sum": r.summary()["r_p_sum"],
                 "load_average": os.getloadavg()[0],
+                "targets": args.targets,
+                "noise": args.noise,
+                "eps_u_clean": eps_u_clean(problem, r, name, args),
+                "mu": h.get("mu_chosen", [problem.mu])[0],
+                "misfit": h.get("misfit", [None])[0],
+                "mu_trials": h.get("mu_trials"),
+                "misfit_trials": h.get("misfit_trials"),
+                "iterations_trials": h.get("iterations_trials"),
             }
         )
         if not args.json:
@@ -187,6 +233,27 @@ def main(argv=None) -> int:
                 f"load {row['load_average']:.1f})",
                 flush=True,
             )
+            if args.targets != "model" or args.noise:
+                print(
+                    f"        {args.targets} targets, noise {args.noise:.2%}: eps_u against the "
+                    f"noise-free targets {row['eps_u_clean']:.3%}, mu {row['mu']:.3g}"
+                    + (
+                        ""
+                        if row["mu_trials"] is None
+                        else f", misfit {row['misfit']:.3%} (level {1.05 * args.noise:.3%}); "
+                        "trials mu/misfit/iterations: "
+                        + ", ".join(
+                            f"{m:.2g}/{f:.2%}/{i}"
+                            for m, f, i in zip(
+                                row["mu_trials"],
+                                row["misfit_trials"],
+                                row["iterations_trials"],
+                                strict=True,
+                            )
+                        )
+                    ),
+                    flush=True,
+                )
     if args.json:
         print(json.dumps(rows))
     if args.plot and figures:

@@ -5,7 +5,9 @@ vertices, find per-element Young's moduli within bounds so that the simulated di
 
 ``run(problem, settings, *, out=, resume=, callback=, device=) -> MaterialResult``; built-in
 problems ``bar`` and ``figure`` (:func:`builtin`); problems load from TOML with
-:meth:`Problem.from_toml`.
+:meth:`Problem.from_toml`. Targets from an independent solve (a finer mesh, measurement noise):
+:meth:`Problem.with_fine_targets`; μ by the discrepancy principle: ``Problem(mu_rule="discrepancy",
+noise=...)``.
 """
 
 from .adjacency import distinct_values, face_adjacency, regions
@@ -19,6 +21,7 @@ from .problems import BUILTINS, bar_ground_truth, bar_problem, builtin, figure_m
 from .result import MaterialResult
 from .run import run
 from .settings import Settings
+from .targets import RefinedMesh, add_noise, fine_targets, refine_hex
 
 __all__ = [
     "BUILTINS",
@@ -27,7 +30,9 @@ __all__ = [
     "MaterialResult",
     "Problem",
     "Quantization",
+    "RefinedMesh",
     "Settings",
+    "add_noise",
     "bar_ground_truth",
     "bar_problem",
     "builtin",
@@ -36,12 +41,14 @@ __all__ = [
     "face_adjacency",
     "figure_mask",
     "figure_problem",
+    "fine_targets",
     "hard_threshold",
     "load_problem",
     "middle_slice",
     "modulus_error",
     "problem_from_dict",
     "quantize",
+    "refine_hex",
     "regions",
     "run",
 ]

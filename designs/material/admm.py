@@ -66,6 +66,7 @@ HISTORY = (
     "eps_dual",
     "stationarity",
     "nonzeros",
+    "r_p",
 )
 
 
@@ -90,9 +91,21 @@ class Admm:
     history : per-iteration lists (:data:`HISTORY`).
     """
 
-    def __init__(self, fid: Fidelity, D: Difference, x, bounds, mu, r_p, settings, state=None):
+    def __init__(
+        self,
+        fid: Fidelity,
+        D: Difference,
+        x,
+        bounds,
+        mu,
+        r_p,
+        settings,
+        state=None,
+        *,
+        discrepancy: float | None = None,
+    ):
         self.fid, self.D, self.bounds, self.settings = fid, D, bounds, settings
-        self.mu, self.r_p = mu, r_p
+        self.mu, self.r_p, self.r_p0, self.discrepancy = mu, r_p, r_p, discrepancy
         if state is not None:
             self.load_state_dict(state)
             return
@@ -103,14 +116,15 @@ class Admm:
         self.pg0 = max(projected_norm(self.x, fid.value_and_grad(self.x)[1], bounds), 1e-300)
         self.history = {k: [] for k in HISTORY}
 
-    _STATE = ("x", "lam", "P", "it", "best", "since_best", "stop", "pg0", "history")
+    _STATE = ("x", "lam", "P", "it", "best", "since_best", "stop", "pg0", "history", "r_p")
 
     def state_dict(self) -> dict:
         return {k: getattr(self, k) for k in self._STATE}
 
     def load_state_dict(self, state: dict) -> None:
         for k in self._STATE:
-            setattr(self, k, state[k])
+            if k in state:  # checkpoints before the penalty adaptation hold no r_p
+                setattr(self, k, state[k])
 
     @property
     def finished(self) -> bool:
@@ -165,12 +179,22 @@ class Admm:
             "eps_dual": float(eps_dual),
             "stationarity": stationarity,
             "nonzeros": nonzeros,
+            "r_p": r_p,
         }
         for k, v in entry.items():
             self.history[k].append(v)
         self.x, self.lam, self.P = x, lam, P
         self.it += 1
         stationary = stationarity <= s.stationarity
+        # with a known noise level, a fit at the discrepancy level is fit enough: fitting the
+        # data further fits their noise (Morozov's principle as a stopping rule)
+        if self.discrepancy is not None and f_val <= self.discrepancy:
+            stationary = True
+        # residual balancing (Boyd et al. 2011, §3.4.1): a primal residual far above the dual
+        # one means the ties D x = P are not enforced; a larger r_p enforces them, and the
+        # threshold 2μ/r_p then keeps the support of the pairs that stay tied (P_ij = 0)
+        if s.penalty_growth > 1 and primal / eps_pri > s.penalty_balance * dual / eps_dual:
+            self.r_p = min(self.r_p * s.penalty_growth, self.r_p0 * s.penalty_max)
         if self.it >= s.min_iterations and primal <= eps_pri and dual <= eps_dual and stationary:
             self.stop = "converged"
             return entry

@@ -62,6 +62,20 @@ class Fidelity:
         )
 
     @property
+    def unit_noise_fidelity(self) -> float:
+        """The scaled fidelity of targets off by σ_k = each case's largest target displacement
+        in every component: ½ Σ_k 3 c_k (max‖ū_k‖ / u_ref)². Noise of relative level η has the
+        expected fidelity η² times this, and :meth:`misfit` divides by it."""
+        return 0.5 * sum(
+            t.numel() * (float(t.norm(dim=1).max()) / self.u_ref) ** 2 for t in self.targets
+        )
+
+    def misfit(self, value: float) -> float:
+        """The data misfit of a fidelity ``value`` as a relative level: the RMS over observed
+        components of (S u − ū) / max‖ū_k‖, comparable to the noise level η (Problem.noise)."""
+        return float(np.sqrt(max(value, 0.0) / self.unit_noise_fidelity))
+
+    @property
     def factorizations(self) -> int:
         """Numeric factorizations of the direct path (0 when it is off)."""
         return 0 if self.direct is None else self.direct.factorizations

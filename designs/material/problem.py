@@ -12,10 +12,11 @@ from __future__ import annotations
 import dataclasses
 import hashlib
 from dataclasses import dataclass, field
-from typing import Any, Literal
+from typing import Annotated, Any, Literal
 
 import numpy as np
 import torch
+from pydantic import Field
 
 from torchfem.errors import TorchFEMError
 
@@ -97,6 +98,14 @@ class Problem(Config):
         the paper's sums as they stand (eq. 8 with the u_ref-scaled fidelity).
     E_ref : scale of the optimization variable x = E/E_ref in Pa (default E_max/10, so the
         bounds read as in the paper, 0 ≤ x ≤ 10).
+    mu_rule : how μ is chosen: ``"given"`` (the value of ``mu``) or ``"discrepancy"``
+        (Morozov's discrepancy principle: the μ whose fitted data misfit, RMS over the observed
+        components and relative to each case's largest target, is ``tau`` times ``noise``; found
+        by a search over μ with warm starts, :func:`designs.material.discrepancy.choose_mu`).
+    noise : the targets' noise level, σ per displacement component relative to each case's
+        largest target displacement (0.01: 1 %), or None when unknown. With a noise level ADMM
+        also stops once the data misfit is at the discrepancy level and the regions settle.
+    tau : the discrepancy principle's safety factor τ ≥ 1 (misfit = τ · noise).
     E_init : uniform initial modulus in Pa (default: the best uniform fit of the targets).
     E_true : optional (n_cells,) ground truth in Pa, for ε_E and for synthetic targets.
     grid : the Grid the mesh was cut from, if any, and ``grid_cells`` (n_cells,) the index of
@@ -115,6 +124,9 @@ class Problem(Config):
     mu: NonNegativeFloat = 2e-6
     r_p: PositiveFloat = 2e-4
     weights: Literal["mean", "sum"] = "mean"
+    mu_rule: Literal["given", "discrepancy"] = "given"
+    noise: NonNegativeFloat | None = None
+    tau: Annotated[float, Field(ge=1, le=3)] = 1.05
     E_ref: PositiveFloat | None = None
     E_init: PositiveFloat | None = None
     E_true: Any = None
@@ -203,6 +215,25 @@ class Problem(Config):
         )
         return dataclasses.replace(self, load_cases=cases, E_true=E)
 
+    def with_fine_targets(
+        self, refine: int = 2, noise: float = 0.0, seed: int = 0, E_true=None
+    ) -> Problem:
+        """A copy whose targets come from an independent solve: the mesh with every hexahedron
+        split ``refine`` × ``refine`` × ``refine`` (ground truth ``E_true`` passed to the
+        children), sampled at the observed vertices, plus Gaussian noise of relative level
+        ``noise`` seeded by ``seed`` (:func:`designs.material.targets.fine_targets`);
+        ``E_true`` (n_cells,) Pa, default ``self.E_true``."""
+        from .targets import fine_targets
+
+        return fine_targets(self, refine, noise, seed, E_true)
+
+    def with_noise(self, noise: float, seed: int = 0) -> Problem:
+        """A copy with N(0, σ²) added to the targets, σ = ``noise`` × each case's largest
+        target displacement (:func:`designs.material.targets.add_noise`)."""
+        from .targets import add_noise
+
+        return add_noise(self, noise, seed)
+
     # ------------------------------------------------------------------ plain data
     @classmethod
     def from_dict(cls, data: dict, *, source: str | None = None, base=".") -> Problem:
@@ -245,6 +276,9 @@ class Problem(Config):
                 "mu": self.mu,
                 "r_p": self.r_p,
                 "weights": self.weights,
+                "mu_rule": self.mu_rule,
+                "noise": self.noise,
+                "tau": self.tau,
             },
             "fixed": lst(self.fixed),
             "load_cases": [
@@ -293,6 +327,10 @@ def _check(p: Problem) -> None:
         )
     if p.E_min >= p.E_max:
         raise TorchFEMError(f"E_min must be below E_max, got E_min={p.E_min} >= E_max={p.E_max}")
+    if p.mu_rule == "discrepancy" and not p.noise:
+        raise TorchFEMError(
+            "mu_rule = 'discrepancy' needs the targets' noise level: set noise (0.01 for 1 %)"
+        )
     if p.E_init is not None and not (p.E_min <= p.E_init <= p.E_max):
         raise TorchFEMError(f"E_init={p.E_init} is outside [E_min, E_max]=[{p.E_min}, {p.E_max}]")
     set_ = object.__setattr__

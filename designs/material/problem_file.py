@@ -13,6 +13,9 @@ and range, and an unknown key is an error naming the valid ones::
     E_max = 1e8                       # E_ref, E_init optional
     [regularization]
     type = "l0"                       # mu, r_p, weights = "mean" | "sum"
+    mu = "discrepancy"                # or a number; "discrepancy" needs the noise level:
+    noise = 0.01                      # σ / max|ū| of the targets (default: [targets] noise)
+    tau = 1.05                        # misfit = tau * noise
     [fixed]
     vertices = { box = [[0, 0, 0], [0, 1, 1]] }     # or a list of vertex indices
     [[load_cases]]
@@ -22,6 +25,11 @@ and range, and an unknown key is an error naming the valid ones::
     targets = "targets.npy"           # (c, 3); omitted: synthesized from [ground_truth]
     [ground_truth]
     E = "E.npy"                       # per-cell Pa, or a list
+    [targets]                         # targets made from [ground_truth] E (optional)
+    source = "fine"                   # "model": this mesh, for cases without targets;
+    refine = 2                        # "fine": every hex split 2x2x2, for every case
+    noise = 0.01                      # Gaussian, σ = noise * max|ū| per case, seeded
+    seed = 0
 
 :func:`problem_from_dict` turns the checked tables into a :class:`~.problem.Problem` (whose own
 checks see the mesh: vertex ranges, shapes).
@@ -123,10 +131,28 @@ class MaterialTable(Config):
 
 @dataclass
 class RegularizationTable(Config):
+    """``mu`` a number or ``"discrepancy"`` (Problem.mu_rule); ``noise`` the targets' noise
+    level and ``tau`` the discrepancy principle's factor."""
+
     type: Literal["l0", "l2"] = "l0"
-    mu: NonNegativeFloat = Problem.mu
+    mu: NonNegativeFloat = Problem.mu  # "discrepancy" is taken out before validation
     r_p: PositiveFloat = Problem.r_p
     weights: Literal["mean", "sum"] = "mean"
+    noise: NonNegativeFloat | None = None
+    tau: Annotated[float, Field(ge=1, le=3)] = Problem.tau
+
+
+@dataclass
+class TargetsTable(Config):
+    """Targets made from ``[ground_truth] E``: by this mesh (``source = "model"``, for load
+    cases without targets) or by the mesh refined ``refine`` times per axis (``"fine"``, for
+    every case: data the fitting model did not make), plus Gaussian ``noise`` (relative to each
+    case's largest displacement) drawn with ``seed``."""
+
+    source: Literal["model", "fine"] = "model"
+    refine: Annotated[int, Field(ge=1, le=4)] = 2
+    noise: NonNegativeFloat = 0.0
+    seed: NonNegativeInt = 0
 
 
 @dataclass
@@ -176,6 +202,7 @@ class ProblemFile(Config):
     material: MaterialTable = field(default_factory=MaterialTable)
     regularization: RegularizationTable = field(default_factory=RegularizationTable)
     ground_truth: GroundTruthTable = field(default_factory=GroundTruthTable)
+    targets: TargetsTable = field(default_factory=TargetsTable)
 
     def check(self):
         if self.mesh is None:
@@ -198,7 +225,13 @@ def load_problem(path, **overrides) -> Problem:
 def problem_from_dict(cfg: dict, *, base=".", source: str | None = None, **overrides) -> Problem:
     """Build a :class:`~.problem.Problem` from the parsed TOML tables (see :func:`load_problem`);
     files are relative to ``base``, errors start with ``source`` when given."""
+    reg = cfg.get("regularization")
+    by_discrepancy = isinstance(reg, dict) and reg.get("mu") == "discrepancy"
+    if by_discrepancy:
+        cfg = {**cfg, "regularization": {k: v for k, v in reg.items() if k != "mu"}}
     spec = ProblemFile.from_dict(cfg, source=source)
+    if by_discrepancy:
+        overrides = {"mu_rule": "discrepancy", **overrides}
     try:
         return _build(spec, Path(base), overrides)
     except TorchFEMError as exc:
@@ -258,15 +291,28 @@ def _build(spec: ProblemFile, base: Path, overrides: dict) -> Problem:
         name=spec.name,
         length_unit=spec.mesh.unit,
     )
+    # the rule needs the noise level, known once the targets are made: set it last
+    late = {"mu_rule": "given", "tau": reg.tau}
+    late.update({k: overrides.pop(k) for k in ("mu_rule", "noise", "tau") if k in overrides})
     fields.update(overrides)
     problem = Problem(**fields)
-    if any(lc.targets is None for lc in problem.load_cases):
+    tg = spec.targets
+    if tg.source == "fine" or any(lc.targets is None for lc in problem.load_cases):
         if problem.E_true is None:
             raise TorchFEMError(
-                "load cases without targets need [ground_truth] E to synthesize them"
+                "[targets] source = 'fine' needs [ground_truth] E"
+                if tg.source == "fine"
+                else "load cases without targets need [ground_truth] E to synthesize them"
             )
-        problem = problem.with_synthetic_targets()
-    return problem
+        if tg.source == "fine":
+            problem = problem.with_fine_targets(tg.refine)
+        else:
+            problem = problem.with_synthetic_targets()
+    if tg.noise > 0:
+        problem = problem.with_noise(tg.noise, tg.seed)
+    if reg.noise is not None:
+        late.setdefault("noise", reg.noise)
+    return problem.replace(**late)
 
 
 def _vertices(mesh, spec, name: str) -> torch.Tensor:

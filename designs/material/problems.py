@@ -34,9 +34,19 @@ def bar_problem(
     mu: float = Problem.mu,
     r_p: float = Problem.r_p,
     weights: str = Problem.weights,
+    shape: tuple[int, int, int] = (32, 4, 4),
+    targets: str = "model",
+    noise: float = 0.0,
+    seed: int = 0,
 ) -> Problem:
     """The bar of the paper's §4: 5 cm × 5 cm × 50 cm, 4 × 4 × 32 hexes (825 vertices, 512 cells),
     clamped at x = 0, a 10 N downward force spread over the 25 vertices of the free end.
+
+    ``shape`` gives other cell counts (x, y, z) for the same bar (tests use (16, 2, 2)).
+    ``targets``: ``"model"`` solves this mesh with the ground truth, ``"fine"`` a mesh with every
+    hexahedron split 2 × 2 × 2 (:meth:`Problem.with_fine_targets`: data the fitting model did not
+    make); ``noise`` adds Gaussian noise of that relative level (0.01: σ = 1 % of the largest
+    displacement) drawn with ``seed``, and sets the problem's noise level.
 
     Observed vertices: the loaded ones (Fig. 1); ``extra_sets`` adds zero-force vertex sets with
     known displacement (Fig. 2): 1 → the cross-section at mid-length, 2 → also the one at a
@@ -48,8 +58,13 @@ def bar_problem(
     """
     if extra_sets not in (0, 1, 2):
         raise TorchFEMError(f"extra_sets must be 0, 1 or 2, got {extra_sets}")
-    n = 4
-    grid = Grid((32, n, n), cell_size=(BAR_LENGTH / 32, BAR_WIDTH / n, BAR_WIDTH / n))
+    if targets not in ("model", "fine"):
+        raise TorchFEMError(f"targets = {targets!r}: choose 'model' or 'fine'")
+    nx, ny, nz = (int(v) for v in shape)
+    if nx % 4 or min(nx, ny, nz) < 1:
+        raise TorchFEMError(f"shape = {shape}: x cells a positive multiple of 4, y and z >= 1")
+    cell = (BAR_LENGTH / nx, BAR_WIDTH / ny, BAR_WIDTH / nz)
+    grid = Grid((nx, ny, nz), cell_size=cell)
     L = grid.size[0]
 
     def section(x):
@@ -78,7 +93,11 @@ def bar_problem(
         name=f"bar (+{extra_sets} extra sets)",
         length_unit="m",
     )
-    return problem.with_synthetic_targets(bar_ground_truth(grid))
+    if targets == "fine":
+        problem = problem.with_fine_targets(2, E_true=bar_ground_truth(grid))
+    else:
+        problem = problem.with_synthetic_targets(bar_ground_truth(grid))
+    return problem.with_noise(noise, seed) if noise > 0 else problem
 
 
 FIGURE_MODULI = (3e7, 1e7, 5e7)  # Pa, top to bottom (the paper's Fig. 3)

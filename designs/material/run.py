@@ -16,6 +16,7 @@ from ..checkpoint import Checkpoints
 from ..result import finish, output_dir
 from .adjacency import face_adjacency
 from .admm import Admm, Difference, refit_regions, run_l2
+from .discrepancy import discrepancy_search
 from .fidelity import Fidelity
 from .metrics import displacement_errors, modulus_error, quantize
 from .problem import Problem
@@ -84,7 +85,10 @@ def run(
     bar, report = _progress(problem, settings, ckpt.resumed_from or 0, callback)
     try:
         with ckpt.guard():
-            optimize = loop.l2 if problem.regularization == "l2" else loop.l0
+            if problem.mu_rule == "discrepancy":
+                optimize = loop.discrepancy
+            else:
+                optimize = loop.l2 if problem.regularization == "l2" else loop.l0
             x, iterations, converged, history = optimize(x0, report)
     finally:
         bar.close()
@@ -144,11 +148,28 @@ class _Loop:
         x0 = p.E_init / p.e_ref if p.E_init is not None else self.fid.best_uniform()
         return np.full(p.mesh.n_cells, float(np.clip(x0, self.lo, self.hi)))
 
-    def l0(self, x0, report):
-        """ADMM, checkpointed after each iteration, then the region refit."""
+    def discrepancy_fidelity(self) -> float | None:
+        """The scaled fidelity at the discrepancy level τ η (None without a noise level)."""
+        p = self.problem
+        if not p.noise:
+            return None
+        return (p.tau * p.noise) ** 2 * self.fid.unit_noise_fidelity
+
+    def l0(self, x0, report, *, checkpoint: bool = True):
+        """ADMM, checkpointed after each iteration (``checkpoint``), then the region refit."""
         s, fid, D = self.settings, self.fid, self.D
-        saved = None if self.saved is None else self.saved["admm"]
-        admm = Admm(fid, D, x0, self.bounds, self.mu, self.r_p, s, saved)
+        saved = None if (self.saved is None or not checkpoint) else self.saved["admm"]
+        admm = Admm(
+            fid,
+            D,
+            x0,
+            self.bounds,
+            self.mu,
+            self.r_p,
+            s,
+            saved,
+            discrepancy=self.discrepancy_fidelity(),
+        )
 
         def snapshot():
             return {"admm": admm.state_dict(), "counters": self.counters()}
@@ -156,8 +177,10 @@ class _Loop:
         while not admm.finished:
             info = admm.step()
             report(admm.it, admm.x, info)
-            self.ckpt.step(admm.it, snapshot, last=admm.finished)
+            if checkpoint:
+                self.ckpt.step(admm.it, snapshot, last=admm.finished)
         x = admm.x
+        self.x_admm = x
         history = {k: list(v) for k, v in admm.history.items()}
         history["fidelity_admm"] = history["fidelity"][-1:]
         if s.refit_iterations > 0:
@@ -166,20 +189,75 @@ class _Loop:
             history["regions_merged"] = [n_merged]
         return x, admm.it, admm.converged, history
 
-    def l2(self, x0, report):
-        """One L-BFGS-B run, checkpointed after each of its iterations."""
+    def l2(self, x0, report, *, checkpoint: bool = True):
+        """One L-BFGS-B run, checkpointed after each of its iterations (``checkpoint``)."""
 
         def on_iteration(state):
             report(state["it"], state["x"], {"objective": state["history"]["objective"][-1]})
-            self.ckpt.step(state["it"], lambda: {"l2": state, "counters": self.counters()})
+            if checkpoint:
+                self.ckpt.step(state["it"], lambda: {"l2": state, "counters": self.counters()})
 
-        saved = None if self.saved is None else self.saved["l2"]
+        saved = None if (self.saved is None or not checkpoint) else self.saved["l2"]
         args = (self.fid, self.D, x0, self.bounds, self.mu, self.settings, saved)
         state = run_l2(*args, on_iteration)
-        self.ckpt.step(state["it"], {"l2": state, "counters": self.counters()}, last=True)
+        if checkpoint:
+            self.ckpt.step(state["it"], {"l2": state, "counters": self.counters()}, last=True)
         x = state["x"]
+        self.x_admm = x
         history = {**state["history"], "fidelity": [self.fid.value_and_grad(x)[0]]}
         return x, state["it"], state["converged"], history
+
+    def discrepancy(self, x0, report):
+        """μ by the discrepancy principle (:func:`.discrepancy.discrepancy_search`): fits at
+        trial μ, each warm-started from the nearest trial's solution and checkpointed when it
+        ends (a resumed run replays the finished trials and continues the search); returns the
+        chosen trial's fit with the trials in its history (``mu_trials``, ``misfit_trials``,
+        ``iterations_trials``)."""
+        p, fid = self.problem, self.fid
+        scale = p.weight_scale(len(self.D.i))
+        done = [] if self.saved is None else list(self.saved["search"])
+        finished = []
+        fit_one = self.l2 if p.regularization == "l2" else self.l0
+
+        def fit(mu, warm):
+            if len(finished) < len(done):  # replay a trial of the checkpoint
+                out = done[len(finished)]
+                if not np.isclose(out["mu"], mu, rtol=1e-12):
+                    raise TorchFEMError("the checkpoint's μ search does not match this run's")
+            else:
+                self.mu = mu * scale
+                start = x0 if warm is None else warm["x_admm"]
+                if start is None:  # resumed with the first trial replayed: its solution
+                    start = done[0]["x_admm"]
+                x, it, conv, history = fit_one(start, report, checkpoint=False)
+                f = history.get("fidelity_refit", history["fidelity"])[-1]
+                out = dict(
+                    mu=mu,
+                    misfit=fid.misfit(f),
+                    x=x,
+                    x_admm=self.x_admm,
+                    it=it,
+                    converged=conv,
+                    history=history,
+                )
+            finished.append(out)
+            state = {"search": finished, "counters": self.counters()}
+            self.ckpt.step(len(finished), state)
+            return out["misfit"], out
+
+        chosen, trials, outcome = discrepancy_search(fit, p.mu, p.tau * p.noise)
+        out = chosen.state
+        self.mu = chosen.mu * scale
+        history = dict(out["history"])
+        history["mu_chosen"] = [chosen.mu]
+        history["mu_trials"] = [t.mu for t in trials]
+        history["misfit_trials"] = [t.misfit for t in trials]
+        history["iterations_trials"] = [t.state["it"] for t in trials]
+        history["misfit"] = [out["misfit"]]
+        history["discrepancy_level"] = [p.tau * p.noise]
+        history["discrepancy_outcome"] = [outcome]
+        self.ckpt.step(len(finished), {"search": finished, "counters": self.counters()}, last=True)
+        return out["x"], out["it"], out["converged"], history
 
 
 def _result(problem, settings, fid, pairs, x, iterations, converged, history) -> MaterialResult:

@@ -49,6 +49,12 @@ class Settings(Config):
     patience : stop after this many ADMM iterations without a new best of
         max(‖r‖/ε_pri, ‖s‖/ε_dual, stationarity ratio) (the paper's "long plateau").
     min_iterations : ADMM iterations before the residual test may stop the run.
+    penalty_growth : L0 only: r_p is multiplied by this after an ADMM iteration whose primal
+        residual ratio ‖r‖/ε_pri exceeds ``penalty_balance`` times the dual one ‖s‖/ε_dual
+        (residual balancing, Boyd et al. 2011 §3.4.1); 1 keeps the paper's fixed r_p. Without it
+        noisy data keep the ties D x = P unenforced and ADMM runs to its iteration cap.
+    penalty_balance : the residual ratio above which r_p grows.
+    penalty_max : r_p grows to at most this multiple of the problem's r_p.
     gtol : L-BFGS-B projected-gradient tolerance.
     refit_iterations : L0 only, beyond the paper: after ADMM, fix the regions (the components of
         the pairs with P_ij = 0) and refit one modulus per region to the data alone with this many
@@ -80,6 +86,9 @@ class Settings(Config):
     stationarity: PositiveFloat = 0.05
     patience: Iterations = 30
     min_iterations: IterationsOrZero = 2
+    penalty_growth: Annotated[float, Field(ge=1, le=10)] = 2.0
+    penalty_balance: PositiveFloat = 10.0
+    penalty_max: Annotated[float, Field(ge=1)] = 1e4
     gtol: NonNegativeFloat = 1e-12
     refit_iterations: IterationsOrZero = 30
     min_region: Annotated[float, Field(ge=0, lt=1)] = 0.01

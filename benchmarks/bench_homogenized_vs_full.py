@@ -2,8 +2,8 @@
 cells, simulated once with the homogenized tensor C_H in every macro element and once voxel by
 voxel, under stretch, bend and shear.
 
-The bar is 8 × 2 × 2 unit cells (n³ voxels each, so 8n × 2n × 2n voxels at full resolution),
-clamped at x = 0 (every dof of the face's nodes fixed). At x = 8:
+The bar is 8 × 2 × 2 unit cells by default (n³ voxels each, so 8n × 2n × 2n voxels at full
+resolution), clamped at x = 0 (every dof of the face's nodes fixed). At the far end, x = 8:
 
 * **stretch**: a total force F along +x spread as a uniform traction over the end face;
 * **bend**: a total force F along −z, likewise (a cantilever);
@@ -27,7 +27,7 @@ Measures, as the paper's Table 1 (its ratios: mean displacement difference / mea
 * elastic energies ½ uᵀ K u of both models.
 
     python benchmarks/bench_homogenized_vs_full.py                 # 16³ cells, 128 × 32 × 32
-    python benchmarks/bench_homogenized_vs_full.py --n 8 --refine 1 2 4
+    python benchmarks/bench_homogenized_vs_full.py --n 8 --cell lattice:0.2 --bar 8 4 4
 """
 
 from __future__ import annotations
@@ -246,6 +246,7 @@ def main():
         help="KIND:RADIUS cells (lattice, sphere)",
     )
     ap.add_argument("--refine", type=int, nargs="+", default=[1, 2], help="macro H8 per cell")
+    ap.add_argument("--bar", type=int, nargs=3, default=(8, 2, 2), help="cells per axis")
     args = ap.parse_args()
     print(f"torch threads: {torch.get_num_threads()}")
     for spec in args.cell:
@@ -257,10 +258,11 @@ def main():
             f"{100 * cell.mean():.1f} %\nC11 {float(C[0, 0]):.4f}, C12 {float(C[0, 1]):.4f}, "
             f"C44 {float(C[3, 3]):.4f} (E = 1, ν = 0.3, void E = 1e-6)"
         )
-        full = full_resolution(cell)
+        bar = tuple(args.bar)
+        full = full_resolution(cell, bar)
         print(f"full resolution {full.grid.shape}: {full.seconds:.1f} s")
         for r in args.refine:
-            hom = homogenized(C, refine=r)
+            hom = homogenized(C, bar, refine=r)
             print_table(
                 f"homogenized: {r}³ H8 per cell ({hom.seconds:.1f} s)",
                 compare_solutions(cell, full, hom),

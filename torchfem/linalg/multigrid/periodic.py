@@ -140,7 +140,8 @@ class PeriodicLevel:
         """Keep the per-cell matrices also as one sparse CSR matrix: a coarse level's products
         then cost one sparse mat-mat instead of a batch of small (kd × kd) ones (16³ × 6 cases,
         float32, one thread: 0.8 ms against 7.6 ms)."""
-        pattern, slot = _csr_pattern(self.shape, self.dim, tuple(map(tuple, self.offsets)))
+        offsets = tuple(map(tuple, self.offsets))
+        pattern, slot = _csr_pattern(self.shape, self.dim, offsets, str(self.cells.device))
         values = self.cells.new_zeros(pattern.nnz).index_add_(0, slot, self.cells.reshape(-1))
         self.csr = pattern.torch(values)
 
@@ -189,17 +190,17 @@ class PeriodicLevel:
 
 
 @functools.lru_cache(maxsize=16)
-def _csr_pattern(shape, dim, offsets) -> tuple[SparsePattern, torch.Tensor]:
+def _csr_pattern(shape, dim, offsets, device: str) -> tuple[SparsePattern, torch.Tensor]:
     """The CSR pattern of a periodic grid's operator and the slot of every element-matrix entry
     (C order over cells, rows, columns), kept per shape."""
     n = math.prod(shape) * dim
-    ids = torch.arange(n).reshape(dim, *shape, 1)
+    ids = torch.arange(n, device=device).reshape(dim, *shape, 1)
     dofs = periodic_gather(ids, shape, [list(o) for o in offsets])[..., 0].T  # (m, kd)
     kd = dofs.shape[1]
     lin = (dofs[:, :, None] * n + dofs[:, None, :]).reshape(-1)
     uniq, slot = torch.unique(lin, return_inverse=True)  # sorted: row-major
     rows, col = uniq // n, uniq % n
-    crow = torch.zeros(n + 1, dtype=torch.long)
+    crow = torch.zeros(n + 1, dtype=torch.long, device=device)
     crow[1:] = torch.cumsum(torch.bincount(rows, minlength=n), 0)
     return SparsePattern(crow, col, rows, n), slot.reshape(dofs.shape[0] * kd * kd)
 

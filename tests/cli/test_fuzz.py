@@ -162,6 +162,27 @@ def cases(paths) -> dict:
             "fresh",
             0.1,
         ),  # fmt: skip
+        "run twoscale": (
+            [
+                "run",
+                "twoscale",
+                "--gamut",
+                "analytic",
+                "--nelx",
+                "8",
+                "--nely",
+                "4",
+                "--max-steps",
+                "1",
+                "--mma-per-step",
+                "2",
+                "--no-plot",
+            ],
+            ("--json", "--out"),
+            60.0,
+            "fresh",
+            0.1,
+        ),  # fmt: skip
         "homogenize": (
             [
                 "homogenize",
@@ -202,6 +223,7 @@ READERS = (
     "designs.frequency",
     "designs.mass",
     "designs.stress",
+    "designs.twoscale",
 )
 
 
@@ -258,6 +280,7 @@ def paths(tmp_path_factory):
         "run frequency",
         "run mass",
         "run stress",
+        "run twoscale",
         "homogenize",
         "export",
         "render",
@@ -334,6 +357,10 @@ def valid_table(module) -> dict:
         from designs.stress import lbracket
 
         table = lbracket(10).to_dict()
+    elif module == "designs.twoscale":
+        from designs.twoscale import cantilever
+
+        table = cantilever(8, 4, gamut="analytic").to_dict()
     else:  # frequency and mass: every key has a default
         table = {}
     return {k: v for k, v in table.items() if v is not None}  # TOML has no null

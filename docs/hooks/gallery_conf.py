@@ -32,9 +32,11 @@ def _forget_other_size() -> None:
 
 def _example_output(gallery_conf, file) -> None:
     """Before each example (``file``, its source; None on entering the folder): its files go to
-    its page's folder."""
+    its page's folder, named relative to the example's folder, where mkdocs-gallery runs it (so
+    the paths the page prints are ``../gallery/...``, not the build machine's)."""
     if file is not None:
-        os.environ["TORCHFEM_EXAMPLE_OUT"] = str(GALLERY / Path(file).stem)
+        out = os.path.relpath(GALLERY / Path(file).stem, Path(file).parent)
+        os.environ["TORCHFEM_EXAMPLE_OUT"] = out
 
 
 _forget_other_size()

@@ -17,7 +17,7 @@ import argparse  # noqa: E402
 import json  # noqa: E402
 from pathlib import Path  # noqa: E402
 
-SHIPPED = dict(initial=1500, samples=700, continuous=32, mma_steps=40, cycles=12, tol=0.01, seed=0)
+SHIPPED = dict(initial=1500, samples=700, continuous=32, mma_steps=40, cycles=20, tol=0.005, seed=0)
 
 
 def main():

@@ -6,6 +6,8 @@ triangle (:mod:`designs.twoscale.cells`), so every cell is exactly cubic; ``p = 
 
 One **cycle**:
 
+0. The initial population: the uniform cells of each base material (void excluded) and
+   ``initial`` random cells.
 1. The gamut's signed distance field from the points so far (:class:`~designs.twoscale.sdf.
    GamutSDF`, in the fixed box of physically possible properties, so that its volume is
    comparable from cycle to cycle).
@@ -86,15 +88,16 @@ class SamplingSettings:
             raise TorchFEMError(f"resolution must be even and >= 4, got {self.resolution}")
         if min(self.initial, self.cycles + 1) < 1 or min(self.samples, self.continuous) < 0:
             raise TorchFEMError("initial must be >= 1, cycles, samples and continuous >= 0")
-        soft, stiff = self.materials
+        soft, stiff = (float(v) for v in self.materials)
         if not 0 < soft < stiff:
             raise TorchFEMError(f"materials must be 0 < soft < stiff, got {self.materials}")
+        object.__setattr__(self, "materials", (soft / stiff, 1.0))  # relative to the stiff one
         if not -1 < self.nu < 0.5:
             raise TorchFEMError(f"nu must lie in (-1, 0.5), got {self.nu}")
 
     @property
     def is_void(self) -> bool:
-        return self.materials[0] <= 10 * VOID_E * self.materials[1]
+        return self.materials[0] <= 10 * VOID_E
 
 
 def physical_box(materials, nu: float) -> tuple[np.ndarray, np.ndarray]:
@@ -107,7 +110,7 @@ def physical_box(materials, nu: float) -> tuple[np.ndarray, np.ndarray]:
     )
 
 
-def cell_properties(cells, materials=(VOID_E, 1.0), nu: float = 0.3, chunk: int = 64):
+def cell_properties(cells, materials=(VOID_E, 1.0), nu: float = 0.3, chunk: int = 256):
     """``[ρ, E, ν, G]`` (b, 4) float64 of square-symmetric cells (b, r, r) of two phases
     (True: the stiff one), E and G relative to the stiff modulus."""
     x = torch.as_tensor(np.asarray(cells, dtype=np.float64))
@@ -120,7 +123,7 @@ def cell_properties(cells, materials=(VOID_E, 1.0), nu: float = 0.3, chunk: int 
 class _Sampler:
     """The growing set of cells (triangles as bits) and their properties."""
 
-    def __init__(self, s: SamplingSettings, callback):
+    def __init__(self, s: SamplingSettings):
         self.s = s
         self.rng = np.random.default_rng(s.seed)
         self.nt = n_triangle(s.resolution)
@@ -129,8 +132,8 @@ class _Sampler:
         self.origin = np.zeros(0, np.int8)
         self.cycle = np.zeros(0, np.int16)
         self.seen: set[bytes] = set()
+        self.started: set[int] = set()  # cells that started an inverse homogenization
         self.lower, self.upper = physical_box(s.materials, s.nu)
-        self.callback = callback
         self.evaluated = 0
 
     # ------------------------------------------------------------------------- adding cells
@@ -150,8 +153,9 @@ class _Sampler:
         if not len(tri):
             return 0
         cells = expand(tri, self.s.resolution)
-        ok = cells.reshape(len(cells), -1).any(1) & ~cells.reshape(len(cells), -1).all(1)
+        ok = np.ones(len(cells), dtype=bool)
         if self.s.is_void:
+            ok &= cells.reshape(len(cells), -1).any(1)  # the empty cell carries nothing
             ok &= ~corner_contacts(cells)
             ok[ok] = connected(cells[ok]) & ~small_pores(cells[ok], self.s.min_pore)
         tri, cells = tri[ok], cells[ok]
@@ -231,16 +235,37 @@ class _Sampler:
             out[morph] = triangle_of(np.where(grow[:, None, None], dil, ero))
         return out
 
+    def starts(self, scores: np.ndarray) -> np.ndarray:
+        """Up to ``continuous`` boundary cells to start inverse homogenizations from: drawn by
+        score (systematic resampling, each once), none that started one before (the same start
+        and target would give the same cell again)."""
+        free = scores.copy()
+        free[list(self.started)] = 0.0
+        n = min(self.s.continuous, int((free > 0).sum()))
+        if n == 0:
+            return np.zeros(0, dtype=np.int64)
+        pick = np.unique(self.systematic(free, 4 * n))[:n]
+        self.started.update(int(i) for i in pick)
+        return pick
+
     def continuous(self, gamut: GamutSDF, start: np.ndarray) -> np.ndarray:
         """Inverse homogenization (MMA) of the cells ``start`` towards targets beyond the
         boundary along ∇Φ; the thresholded triangles."""
         s = self.s
+        if not len(start):
+            return np.zeros((0, self.nt), dtype=bool)
         p = torch.as_tensor(self.props[start])
         g = gamut.grad(p)
         lo, hi = gamut.lower, gamut.upper
         gn = g * (hi - lo)  # ∇ in normalized coordinates
         direction = gn / gn.norm(dim=1, keepdim=True).clamp_min(1e-12)
-        q = lo + (gamut.normalize(p) + s.step * direction) * (hi - lo)
+        # targets spread about the normal (lengths 0.5–1.5 step, directions within ~17°), so
+        # neighbouring starts reach for different points
+        noise = torch.as_tensor(self.rng.normal(scale=0.3, size=direction.shape))
+        direction = direction + noise - (noise * direction).sum(1, keepdim=True) * direction
+        direction = direction / direction.norm(dim=1, keepdim=True).clamp_min(1e-12)
+        length = torch.as_tensor(self.rng.uniform(0.5, 1.5, size=(len(p), 1))) * s.step
+        q = lo + (gamut.normalize(p) + length * direction) * (hi - lo)
         q[:, 0] = q[:, 0].clamp(0.02, 0.98)
         q[:, 1] = q[:, 1].clamp_min(1e-4)
         q[:, 2] = q[:, 2].clamp(-0.95, 0.95)
@@ -305,8 +330,12 @@ def build_database(
     if settings is not None and options:
         raise TorchFEMError("give settings or keyword options, not both")
     start = time.perf_counter()
-    smp = _Sampler(s, callback)
+    smp = _Sampler(s)
     history = []
+    # the base materials themselves: the solid cell (and, with two materials, the soft one)
+    smp.add(np.ones((1, smp.nt), bool), "random", 0)
+    if not s.is_void:
+        smp.add(np.zeros((1, smp.nt), bool), "random", 0)
     for _ in range(20):  # random cells until `initial` of them are valid (or 20 rounds)
         if len(smp.props) >= s.initial:
             break
@@ -330,9 +359,9 @@ def build_database(
             kept["resampled"] = smp.add(smp.perturb(smp.tri[pick]), "resampled", c)
             gamut = smp.gamut()
         if s.continuous:
-            sc = smp.scores(gamut)
-            best = np.argsort(-sc)[: min(s.continuous, int((sc > 0).sum()) or s.continuous)]
-            kept["continuous"] = smp.add(smp.continuous(gamut, best), "continuous", c)
+            kept["continuous"] = smp.add(
+                smp.continuous(gamut, smp.starts(smp.scores(gamut))), "continuous", c
+            )
             gamut = smp.gamut()
         new_volume = gamut.volume()
         growth = (new_volume - volume) / volume if volume > 0 else math.inf

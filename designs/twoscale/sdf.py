@@ -17,7 +17,9 @@ cells outside the cube on every side) holds Φ at its cell centres:
    sub-cell values.
 3. **Smoothing**: a few explicit steps of ``∂Φ/∂t = ΔΦ`` (time step ``h²/(4n)``, stable).
 
-Φ is a distance in normalized units (the unit cube's side is 1), ≤ 0 inside. Queries
+Φ is a distance in normalized units (the unit cube's side is 1), ≤ 0 inside. For points that
+fill a region, the zero level set lies about 0.6 r outside the outermost points (r the particle
+radius, about a grid cell), so every sample lies inside its gamut. Queries
 interpolate the grid multilinearly in torch, so ``phi`` is differentiable (autograd through the
 interpolation weights: ∇Φ is the interpolant's exact gradient), batched and on any device;
 outside the grid the distance to the grid's box is added.

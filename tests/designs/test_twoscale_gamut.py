@@ -105,6 +105,7 @@ def test_every_database_point_lies_inside_its_gamut():
     assert float(phi.max()) <= 0.5 * g.h, float(phi.max())
 
 
+@pytest.mark.slow  # all 5,513 cells: 6–20 s on 2 loaded cores
 def test_database_cells_rehomogenize_to_their_properties():
     db = load_database("2d-cubic")
     assert db.voxels.shape[1:] == (16, 16) and 2000 <= len(db)
@@ -162,6 +163,11 @@ def _bound_ratios(p, materials, nu):
 
 def test_database_moduli_obey_the_hashin_shtrikman_upper_bounds():
     db = load_database("2d-cubic")
+    solid = db.properties[:, 0] == 1
+    # the solid cell is the base material (where the bounds are equalities)
+    assert solid.sum() == 1
+    np.testing.assert_allclose(db.properties[solid][0], [1, 1, db.nu, 1 / (2 * (1 + db.nu))])
+    db = db.subset(~solid)
     bulk, trace = _bound_ratios(db.properties, db.materials, db.nu)
     # one bilinear element per voxel is stiffer than the continuum (a conforming FE model
     # overestimates the energy): a 16² cell with a 3 × 3 pore comes out 1.7 % above the trace
@@ -182,7 +188,9 @@ def test_sampler_grows_the_gamut_and_records_provenance():
                         resolution=12, sdf_resolution=12, tol=-1.0, progress=False)  # fmt: skip
     history = db.info["history"]
     volumes = [h["volume"] for h in history]
-    assert len(volumes) == 3 and volumes[1] > volumes[0] and volumes[2] >= volumes[1]
+    # each cycle adds cells beyond the boundary; the volume is not strictly monotone (new
+    # interior points pull Zhu & Bridson's local means inwards), so: grown over the cycles
+    assert len(volumes) == 3 and volumes[1] > volumes[0] and volumes[2] > 1.02 * volumes[0]
     assert db.voxels.shape[1:] == (12, 12)
     origin = db.provenance["origin"]
     assert {"random", "resampled"} <= set(origin)
@@ -196,7 +204,7 @@ def test_sampler_grows_the_gamut_and_records_provenance():
     # every cell at least as stiff as the soft phase and at most the stiff one (Reuss, Voigt)
     rho, E = two.properties[:, 0], two.properties[:, 1]
     assert (E >= 1 / (rho / 1.0 + (1 - rho) / 1e-3) * (1 - 1e-9)).all()
-    assert (E <= rho + (1 - rho) * 1e-3).all()
+    assert (E <= (rho + (1 - rho) * 1e-3) * (1 + 1e-9)).all()
 
 
 def test_save_load_round_trip_and_nearest(tmp_path):

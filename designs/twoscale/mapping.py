@@ -69,19 +69,37 @@ class Microstructures:
         model extruded through ``depth`` voxels, in mm."""
         from fabrication import voxel_surface
 
+        return voxel_surface(
+            np.repeat(self.printed(material)[:, :, None], self.depth, axis=2),
+            voxel_size_mm=self.voxel_size,
+        )
+
+    def printed(self, material: str) -> np.ndarray:
+        """The 2D voxels (bool) of one material as printed: with void as the soft phase, the
+        stiff material's largest face-connected component (:func:`fabrication.keep_components`:
+        a piece that touches the rest at a corner only, or not at all, would fall out)."""
+        from fabrication import keep_components
+
         if material not in ("stiff", "soft"):
             raise TorchFEMError(f"material must be 'stiff' or 'soft', got {material!r}")
         solid = self.voxels if material == "stiff" else ~self.voxels
         if not solid.any():
             raise TorchFEMError(f"the {material} material fills no voxel")
-        extruded = np.repeat(solid[:, :, None], self.depth, axis=2)
-        return voxel_surface(extruded, voxel_size_mm=self.voxel_size)
+        return keep_components(solid, rule="largest")[0] if self.void else solid
 
     def write_stl(self, path, name: str) -> dict:
-        """Write the STL ``name`` (one of :meth:`stl_names`) to ``path``; its measurements."""
+        """Write the STL ``name`` (one of :meth:`stl_names`) to ``path``; its measurements
+        (:func:`fabrication.export`'s, and ``loose_voxels``: the 2D voxels left out as loose
+        pieces)."""
         from fabrication import export
 
-        return export(self.surface(name.removesuffix(".stl")), path)
+        material = name.removesuffix(".stl")
+        kept = self.printed(material)
+        solid = self.voxels if material == "stiff" else ~self.voxels
+        return {
+            **export(self.surface(material), path),
+            "loose_voxels": int(solid.sum() - kept.sum()),
+        }
 
 
 def map_back(p: torch.Tensor, shape, gamut, database, settings) -> Microstructures:

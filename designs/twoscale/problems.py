@@ -88,6 +88,8 @@ def beam_s(nelx: int = 64, nely: int = 16, amplitude: float = 1.0, **overrides) 
         rmin=1.5,
         optimizer="gcmma",
         move=0.1,
+        tol=1e-4,  # GCMMA's conservative steps are small while the error still falls
+        max_steps=12,
     )
     return Problem(**{**problem, **overrides})
 

@@ -233,7 +233,7 @@ def deformed_png(result: TwoScaleResult) -> bytes:
     nx, ny = u.shape[0] - 1, u.shape[1] - 1
     peak = float(np.abs(t[w > 0]).max()) if (w > 0).any() else float(np.abs(u).max())
     scale = 0.25 * ny / max(peak, 1e-30)
-    fig = Figure(figsize=(9, 9 * 1.9 * ny / nx + 1.0), layout="constrained")
+    fig = Figure(figsize=(9, 9 * 1.35 * ny / nx + 1.0), layout="constrained")
     ax = fig.subplots()
     rest = _outline(np.zeros_like(u), 0)
     ax.fill(rest[:, 0], rest[:, 1], color="#eeeeee", label="undeformed")

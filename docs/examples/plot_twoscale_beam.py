@@ -56,7 +56,8 @@ out.mkdir(parents=True, exist_ok=True)
 report = cells.write_stl(out / "beam.stl", "stiff.stl")
 print(f"target error {error:.3f}, max phi {float(model.phi(p).max()):.2e}")
 print(f"mismatch {cells.mismatch_before} -> {cells.mismatch_after} voxels, "
-      f"{cells.voxel_count} voxels, watertight {report['watertight']}")  # fmt: skip
+      f"{cells.voxel_count} voxels, watertight {report['watertight']}, "
+      f"{report['bodies']} body, {report['loose_voxels']} loose voxels left out")  # fmt: skip
 
 # %%
 # The top edge's target and its displacement, and the beam's microstructure (black: solid).

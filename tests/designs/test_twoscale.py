@@ -262,5 +262,5 @@ def test_example_writes_a_printable_beam(tmp_path):
     assert float(first.split("target error ")[1].split(",")[0]) < 0.5
     assert float(first.split("max phi ")[1]) <= 1e-9
     before, after = (int(v) for v in second.split("mismatch ")[1].split(" voxels")[0].split(" -> "))
-    assert after < before and "watertight True" in second
+    assert after < before and "watertight True, 1 body" in second
     assert (tmp_path / "beam.stl").stat().st_size > 0

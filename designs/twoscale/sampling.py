@@ -40,6 +40,7 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 import torch
+from scipy.spatial import cKDTree
 
 from torchfem.errors import TorchFEMError
 from torchfem.optim import MMA
@@ -200,11 +201,11 @@ class _Sampler:
         u = torch.as_tensor(gamut.normalize(torch.as_tensor(self.props)))
         phi = gamut.phi_normalized(u).numpy()
         h = 0.1
-        D = np.zeros(len(u))
         un = u.numpy()
-        for start in range(0, len(un), 2048):  # eq. 7: the kernel density, chunked
-            d2 = ((un[start : start + 2048, None, :] - un[None, :, :]) ** 2).sum(-1)
-            D[start : start + 2048] = (np.clip(1 - d2 / h**2, 0, None) ** 4).sum(1)
+        tree = cKDTree(un)  # eq. 7 over the neighbours within h (the kernel vanishes beyond)
+        pairs = tree.sparse_distance_matrix(tree, h, output_type="coo_matrix")
+        w = np.clip(1 - (pairs.data / h) ** 2, 0, None) ** 4
+        D = np.bincount(pairs.row, w, minlength=len(un))
         w = np.clip(phi + self.s.band, 0, None) / self.s.band
         return w / D**2
 

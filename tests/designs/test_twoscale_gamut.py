@@ -220,6 +220,8 @@ def test_save_load_round_trip_and_nearest(tmp_path):
     g2 = load_gamut(path)  # the stored field (float32 on disk)
     p = torch.tensor(part.properties)
     torch.testing.assert_close(g2.phi(p), g.phi(p), atol=1e-6, rtol=0)
+    part.save(tmp_path / "plain.npz")  # no field stored: load_gamut builds it from the points
+    torch.testing.assert_close(load_gamut(tmp_path / "plain.npz").phi(p), g.phi(p))
     g.save(tmp_path / "g.npz")
     torch.testing.assert_close(load_gamut(tmp_path / "g.npz").phi(p), g.phi(p), atol=1e-6, rtol=0)
     assert [f.name for f in tmp_path.iterdir()] != [] and not list(tmp_path.glob(".*"))
@@ -264,6 +266,12 @@ def test_homogenize_small_matches_homogenize_and_its_gradient():
     torch.testing.assert_close(C, ref, rtol=1e-10, atol=1e-14)
     s = (1e-2 + torch.rand(2, 4, 4, dtype=torch.float64, generator=gen)).requires_grad_(True)
     assert torch.autograd.gradcheck(lambda v: homogenize_small(v, nu=0.3), (s,))
+    # a D4 cell takes the mirror subspaces: C as the dense path gives it, and its gradient (the
+    # finite differences of gradcheck break the symmetry, so they run the dense path)
+    d4 = torch.as_tensor(1e-2 + expand(np.random.default_rng(5).random((2, n_triangle(6))), 6))
+    noisy = d4 * (1 + 1e-12 * torch.rand(d4.shape, dtype=torch.float64, generator=gen))
+    torch.testing.assert_close(homogenize_small(d4), homogenize_small(noisy), rtol=1e-9, atol=1e-13)
+    assert torch.autograd.gradcheck(homogenize_small, (d4.clone().requires_grad_(True),))
     E, nu, G = cubic_constants(homogenize_small(torch.ones(1, 4, 4), nu=0.3))[0].tolist()
     assert (round(E, 12), round(nu, 12), round(G, 12)) == (1.0, 0.3, round(1 / 2.6, 12))
 

@@ -1,11 +1,12 @@
 """Microstructure databases: voxel cells with their homogenized properties (Zhu et al. 2017, §5).
 
 A :class:`Database` holds periodic voxel cells (``voxels``, phase 1 where True), their property
-vectors ``p = [density, constants…]`` in a gamut's order (:data:`~designs.twoscale.gamut.
-CONSTANTS_2D`), the base materials, and the provenance of every cell: how it was made
-(``"random"``, ``"resampled"`` by the stochastic step, ``"continuous"`` by inverse
-homogenization) and in which sampling cycle. :func:`~designs.twoscale.sampling.build_database`
-makes one; :func:`load_database` reads a file or the shipped ``"2d-cubic"`` database.
+vectors ``p = [density, constants…]`` in a gamut's order
+(:data:`~designs.twoscale.gamut.CONSTANTS_2D`), the base materials, and the provenance of every
+cell: how it was made (``"random"``, ``"resampled"`` by the stochastic step, ``"continuous"``
+by inverse homogenization) and in which sampling cycle.
+:func:`~designs.twoscale.sampling.build_database` makes one; :func:`load_database` reads a file
+or the shipped ``"2d-cubic"`` database.
 
 Files are ``.npz`` (NumPy, no pickles), written atomically (a temporary file, then a rename):
 ``voxels`` packed to bits (``voxels_shape`` beside them), ``properties`` float64,

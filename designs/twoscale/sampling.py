@@ -4,13 +4,12 @@
 void, and a stiff one, both of Poisson ratio ``nu``), each cell made from its fundamental
 triangle (:mod:`designs.twoscale.cells`), so every cell is exactly cubic; ``p = [ρ, E, ν, G]``.
 
-One **cycle**:
+The initial population: the uniform cells of each base material (void excluded) and
+``initial`` random cells. Then, **cycle** after cycle:
 
-0. The initial population: the uniform cells of each base material (void excluded) and
-   ``initial`` random cells.
-1. The gamut's signed distance field from the points so far (:class:`~designs.twoscale.sdf.
-   GamutSDF`, in the fixed box of physically possible properties, so that its volume is
-   comparable from cycle to cycle).
+1. The gamut's signed distance field from the points so far
+   (:class:`~designs.twoscale.sdf.GamutSDF`, in the fixed box of physically possible
+   properties, so that its volume is comparable from cycle to cycle).
 2. **Stochastic step** (§5.1): every cell within ``band`` of the boundary (Φ ≥ −band) scores
    ``s = (Φ + band)/band · 1/D²`` — eq. 6, with Φ shifted so that scores are non-negative and
    largest on the boundary — where ``D(p) = Σ_k (1 − ‖p − p_k‖²/h²)⁴`` is the local sample

@@ -86,6 +86,7 @@ nav:
       - Strength of thin walls: strength.md
   - Fabrication: fabrication.md
   - Verification: verification.md
+  - Reproducing the papers: reproducing.md
   - Performance: performance.md
   - API reference:
       - torchfem: api/torchfem.md

@@ -54,7 +54,7 @@ def test_fine_targets_differ_from_the_model_by_discretization_error():
         d[r] = _targets(own.with_fine_targets(r))
     e2 = float((d[2] - t0).norm() / d[2].norm())
     e24 = float((d[4] - d[2]).norm() / d[4].norm())
-    # measured: 9.3 % from the coarse model (H8 bending, 2 cells deep), 2.7 % between r = 2, 4
+    # measured: 12.2 % from the coarse model (H8 bending, 2 cells deep), 3.6 % between r = 2, 4
     assert 0.05 < e2 < 0.15
     assert e24 < 0.4 * e2  # the fine solutions converge: discretization error, not a bug
     # the loads are carried over: same total force on the fine mesh

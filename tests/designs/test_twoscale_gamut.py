@@ -154,7 +154,8 @@ def _bound_ratios(p, materials, nu):
     kU, mU = hs_upper_2d(rho, k1, m1, k2, m2)
     # square symmetry: hydrostatic strain gives hydrostatic stress, κ = (C11 + C12)/2
     kappa = E / (2 * (1 - nu_h))
-    # the two shear moduli (C11 − C12)/2 and C33 in the trace form of the shear bound,
+    # the two shear moduli (C11 − C12)/2 and C33 in the trace form of the shear bound (the
+    # shear part of Milton & Kohn's 1988 trace bounds as it reduces to HS for isotropic cells),
     # 1/(μ1 − μa) + 1/(μ1 − μb) ≤ 2/(μ1 − μ_U) (one alone may exceed μ_U: a square grid's)
     mu_a = E / (2 * (1 + nu_h))
     trace = (1 / (m1 - mu_a) + 1 / (m1 - G)) * (m1 - mU) / 2

@@ -16,8 +16,9 @@ The initial population: the uniform cells of each base material (void excluded) 
    density (eq. 7, h a tenth of the unit cube). Systematic resampling (Douc 2005) picks
    ``samples`` particles by score; each is perturbed (1–3 voxel flips of its triangle, or a
    periodic dilation or erosion by one voxel) and homogenized.
-3. **Continuous step** (§5.2): the ``continuous`` best-scoring boundary cells start inverse
-   homogenizations towards targets ``q = p + step · ∇Φ/‖∇Φ‖`` outside the gamut: MMA
+3. **Continuous step** (§5.2): ``continuous`` boundary cells drawn by score (each once) start
+   inverse homogenizations towards targets ``q = p + ℓ d`` outside the gamut (d the normal
+   ∇Φ/‖∇Φ‖ turned by a random ~17°, ℓ from 0.5 to 1.5 ``step``): MMA
    (:class:`torchfem.optim.MMA`) on the triangle's densities from ``0.5 ± 0.3``, SIMP (exponent
    3) moduli, the objective of eq. 8 (relative tensor misfit plus ``w_ρ (ρ − ρ₀)²``); then
    thresholded at 1/2 and homogenized again.

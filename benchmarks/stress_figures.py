@@ -1,7 +1,8 @@
 """The pictures of docs/stress.md, from runs of the stress design.
 
 * ``stress_lbracket.png``: PolyStress's L-bracket at 280 cells per side (50,176 in the L): the
-  relaxed design's von Mises stress and the thresholded design's, by a fresh solve.
+  relaxed design's von Mises stress, and by fresh solves the thresholded voxels' and the smooth
+  outline's.
 * ``stress_corner.png``: the stiffest L-bracket at 35 % volume against the lightest one within
   σ_lim = 100 MPa (100 cells per side): von Mises stress of the thresholded designs.
 

@@ -10,6 +10,7 @@ from other processes hits both alike.
     python benchmarks/bench_homogenization.py             # 64², 32³ A/B, the 40³ lattice
     python benchmarks/bench_homogenization.py --direct    # also 32³ by PARDISO (about 30 s)
     python benchmarks/bench_homogenization.py --batch 10000 --batch-shape 32 32
+    python benchmarks/bench_homogenization.py --ab-only --threads 1 --repeats 3
 """
 
 from __future__ import annotations
@@ -60,11 +61,17 @@ def main():
     ap.add_argument("--repeats", type=int, default=5, help="32³ A/B rounds")
     ap.add_argument("--batch", type=int, default=0, help="time a batch of this many 2D cells")
     ap.add_argument("--batch-shape", type=int, nargs=2, default=(32, 32))
+    ap.add_argument("--threads", type=int, default=0, help="torch threads (default: torch's)")
+    ap.add_argument("--ab-only", action="store_true", help="only the 32³ A/B")
     args = ap.parse_args()
+    if args.threads:
+        torch.set_num_threads(args.threads)
     torch.manual_seed(0)
     load = os.getloadavg()[0] if hasattr(os, "getloadavg") else float("nan")
     print(f"torch threads: {torch.get_num_threads()}, load average {load:.1f}\n")
     ab_32(args.repeats)
+    if args.ab_only:
+        return
     print("| cell | solver | seconds |")
     print("|---|---|---|")
     x2 = torch.rand(64, 64, dtype=torch.float64)

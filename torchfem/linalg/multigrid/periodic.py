@@ -2,13 +2,16 @@
 
 The unit cell has n_x·n_y(·n_z) nodes: node i wraps to i mod n along every axis. Every voxel is a
 translate of one element matrix ``K0`` times a per-voxel scale, so ``K u`` is a gather, one
-batched product and a scatter on the node array ``(*shape, dim, k)`` — the cell's nodes are
-slices of the array padded by one wrapped layer (:func:`wrap`), and the scatter adds that layer
-back (:func:`fold`). Coarse levels are the exact Galerkin operators ``Pᵀ K P`` of periodic
-trilinear (bilinear) interpolation, element by element as in :mod:`.hierarchy`: inside a coarse
-cell the interpolation only involves that cell's corners, so the local matrices
-``P_c`` of :func:`~.structured.local_prolongations` apply unchanged. Axes are halved while every
-cell count is even and at least 4.
+(kd × kd) GEMM over all voxels and load cases, and a scatter on the node array
+``(dim, *shape, k)`` (component-major, so that a voxel's dofs stack into the GEMM's rows without
+a transpose) — the cell's nodes are slices of the array padded by one wrapped layer
+(:func:`wrap`), and the scatter adds that layer back (:func:`fold`). In the float32 V-cycle the
+gather and GEMM are one convolution with a 2^d kernel instead (faster on the CPU). Coarse levels
+are the exact Galerkin operators ``Pᵀ K P`` of periodic trilinear (bilinear) interpolation,
+element by element as in :mod:`.hierarchy`: inside a coarse cell the interpolation only involves
+that cell's corners, so the local matrices ``P_c`` of :func:`~.structured.local_prolongations`
+apply unchanged; they are applied as assembled CSR matrices. Axes are halved while every cell
+count is even and at least 4.
 
 The periodic operator is singular: the rigid translations are its null space. No node is fixed
 on the fine level; the loads of homogenization are orthogonal to translations (each element

@@ -112,22 +112,6 @@ def test_fine_noisy_fit_converges_like_own_data():
     assert np.median(rel) <= 0.16
 
 
-def test_discrepancy_rule_picks_mu_at_the_noise_level():
-    p = bar_problem(2, shape=SMALL, targets="fine", noise=0.01, seed=0, mu=2e-4)
-    p = p.replace(mu_rule="discrepancy")
-    s = Settings(progress=False, vtu=False, max_iterations=12, inner_iterations=15)
-    r = run(p, s)
-    h = r.history
-    level = p.tau * p.noise
-    assert h["discrepancy_outcome"] == ["bracketed"]
-    # the chosen fit explains the data to the level, and not much better (the band 0.7–1 τη)
-    assert 0.7 * level <= h["misfit"][0] <= level
-    trials = list(zip(h["mu_trials"], h["misfit_trials"], strict=True))
-    above = [m for mu, m in trials if mu > h["mu_chosen"][0]]
-    assert above and min(above) > level
-    assert r.summary()["mu_sum"] == pytest.approx(h["mu_chosen"][0] * p.weight_scale(len_pairs(p)))
-
-
 def len_pairs(p: Problem) -> int:
     from designs.material import face_adjacency
 
@@ -170,3 +154,45 @@ seed = 3
     (tmp_path / "bad.toml").write_text(text.replace('source = "fine"', 'source = "finer"'))
     with pytest.raises(TorchFEMError, match="targets.source"):
         load_problem(tmp_path / "bad.toml")
+
+
+def test_discrepancy_rule_picks_mu_at_the_noise_level_and_resumes(tmp_path):
+    """The discrepancy rule's μ leaves a misfit within the band below τ · noise. Stopped during
+    its third trial, the search resumes from the checkpoint of the two finished
+    trials and chooses what an uninterrupted search chooses, with the same moduli."""
+    p = bar_problem(2, shape=SMALL, targets="fine", noise=0.01, seed=0, mu=2e-4)
+    p = p.replace(mu_rule="discrepancy")
+    s = Settings(progress=False, vtu=False, max_iterations=12, inner_iterations=15)
+    straight = run(p, s, out=tmp_path / "straight")
+    h = straight.history
+    level = p.tau * p.noise
+    assert h["discrepancy_outcome"] == ["bracketed"]
+    # the chosen fit explains the data to the level, and not much better (the band 0.7–1 τη;
+    # measured 0.89 τη), and every larger μ tried does not
+    assert 0.7 * level <= h["misfit"][0] <= level
+    above = [
+        m
+        for mu, m in zip(h["mu_trials"], h["misfit_trials"], strict=True)
+        if mu > h["mu_chosen"][0]
+    ]
+    assert above and min(above) > level
+    assert straight.summary()["mu_sum"] == pytest.approx(
+        h["mu_chosen"][0] * p.weight_scale(len_pairs(p))
+    )
+
+    class Stop(Exception):
+        pass
+
+    starts = []
+
+    def callback(it, E, info):
+        starts.extend([it] if it == 1 else [])
+        if len(starts) == 3:
+            raise Stop
+
+    with pytest.raises(Stop):
+        run(p, s, out=tmp_path / "killed", callback=callback)
+    resumed = run(p, s, out=tmp_path / "killed", resume=True)
+    assert resumed.resumed_from == 2
+    assert resumed.history["mu_trials"] == straight.history["mu_trials"]
+    np.testing.assert_array_equal(resumed.E.numpy(), straight.E.numpy())

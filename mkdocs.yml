@@ -84,6 +84,7 @@ nav:
       - Mass properties: mass.md
       - Stress constraints: stress.md
       - Strength of thin walls: strength.md
+      - Two-scale microstructures: twoscale.md
   - Fabrication: fabrication.md
   - Verification: verification.md
   - Reproducing the papers: reproducing.md

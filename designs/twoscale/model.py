@@ -197,16 +197,22 @@ class TwoScaleModel:
         is ``I − n ∇Φᵀ``, the projection onto the boundary's tangent plane, exact on the
         boundary (Φ = 0) and first order beside it (the curvature term ``Φ ∂n/∂q`` is left
         out; a gamut interpolated on a grid has no finite second derivatives to give it)."""
-        outside = torch.relu(self.gamut.phi(q))
-        p = q
+        p, outside = q, None
         for _ in range(steps):
             with torch.enable_grad():
                 probe = p.detach().requires_grad_(True)
-                (grad,) = torch.autograd.grad(self.gamut.phi(probe).sum(), probe)
+                value = self.gamut.phi(probe)
+                (grad,) = torch.autograd.grad(value.sum(), probe)
+            # Φ(p) with its value and its gradient, without a second interpolation
+            phi = value.detach() + (grad * (p - p.detach())).sum(1)
+            if outside is None:
+                outside = torch.relu(phi)
+            if not bool((value > 0).any()):
+                break
             grad = grad * self.free.to(grad.dtype)
             n = grad / (grad**2).sum(1, keepdim=True).clamp_min(1e-12)
-            p = torch.minimum(torch.maximum(p - torch.relu(self.gamut.phi(p))[:, None] * n,
-                                            self.lower), self.upper)  # fmt: skip
+            p = torch.minimum(torch.maximum(p - torch.relu(phi)[:, None] * n, self.lower),
+                              self.upper)  # fmt: skip
         return p, outside
 
     def evaluate(self, x: torch.Tensor) -> dict:

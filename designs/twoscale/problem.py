@@ -206,6 +206,6 @@ class Settings(ComplianceSettings):
     candidates: Annotated[int, Field(ge=1, le=64)] = 8
     tolerance: Annotated[float, Field(ge=0, le=1)] = 0.03
     stl: bool = True
-    depth: Annotated[int, Field(ge=1, le=256)] = 4
+    depth: Annotated[int, Field(ge=1, le=256)] = 16
     voxel_size: PositiveFloat = 0.1
     seed: Annotated[int, Field(ge=0, lt=2**32)] = 0

@@ -40,6 +40,7 @@ plugins:
       within_subsection_order: FileNameSortKey
       abort_on_example_error: true
       show_memory: false
+      capture_repr: []  # a page shows what its example prints, not the repr of a last expression
   - mkdocstrings:
       handlers:
         python:

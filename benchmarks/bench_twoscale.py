@@ -49,18 +49,21 @@ QUIET = Settings(progress=False, plot=False, map_back=False)
 
 
 def step_times(nelx: int, nely: int, gamut: str, repeat: int) -> dict:
-    """Median seconds of one MMA iteration of the cantilever (after two warm-up steps)."""
+    """Median seconds of one MMA iteration of the cantilever (after two warm-up steps): wall
+    time, and the process's CPU time (all threads; on cores shared with other work the wall
+    time counts their turns too, the CPU time does not)."""
     problem = cantilever(nelx, nely, gamut=gamut)
     model = TwoScaleModel(problem, resolve_gamut(problem)[0])
     x = model.initial().requires_grad_(True)
     opt = MMA([x], lower=0.0, upper=1.0, move=problem.move)
     functions = TwoScaleFunctions(model, x)
-    times = []
+    times, cpu = [], []
     for k in range(repeat + 2):
-        t = time.perf_counter()
+        t, c = time.perf_counter(), time.process_time()
         opt.step(functions.closure)
         if k >= 2:
             times.append(time.perf_counter() - t)
+            cpu.append(time.process_time() - c)
     return {
         "case": "step",
         "grid": f"{nelx}x{nely}",
@@ -68,6 +71,7 @@ def step_times(nelx: int, nely: int, gamut: str, repeat: int) -> dict:
         "gamut": gamut,
         "median_s": statistics.median(times),
         "min_s": min(times),
+        "cpu_median_s": statistics.median(cpu),
         "repeat": repeat,
     }
 

@@ -132,7 +132,7 @@ def test_retraction_lands_on_the_gamut():
 
 # ------------------------------------------------------------------ Fig. 8 at reduced size
 @pytest.fixture(scope="module")
-def fig8():  # 2-3 minutes on two loaded cores
+def fig8():  # 10 s to 3 min, by the load of the two cores
     """SIMP p = 3 (the compliance design, an independent code) and the two-scale design with
     the analytic and the cubic gamut, on the same 24 × 12 cantilever at half the mass."""
     tw = cantilever(24, 12, max_steps=20)

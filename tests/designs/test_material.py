@@ -339,13 +339,10 @@ REDUCED_BOUNDS = {
 }
 #: extra sets -> (ε_u, median, max error over the 448 cells off the last four cross-sections,
 #: regions) bounds for Settings() (the defaults, converged)
-#: With r_p's residual balancing (Settings.penalty_growth = 2) the runs converge in 3 ADMM
-#: iterations and keep more regions: 30, 23 and 26 at ε_u 2.9e-5, 3.7e-4, 1.9e-3 and median
-#: errors 0.18, 0.056, 0.027 (benchmarks/bench_material.py, one run each).
 FULL_BOUNDS = {
-    0: (5e-5, 0.25, None, 38),  # ε_u 2.4e-5 - 2.9e-5, median 0.18 - 0.21, 16 - 30 regions
-    1: (6e-4, 0.09, 0.27, 30),  # 3.2e-4 - 3.7e-4, 0.056 - 0.070, 0.20 - 0.22, 17 - 23
-    2: (4e-3, 0.06, 0.26, 34),  # 7.5e-4 - 3.0e-3, 0.027 - 0.043, 0.17 - 0.21, 18 - 26
+    0: (5e-5, 0.25, None, 22),  # ε_u 2.4e-5 - 2.9e-5, median 0.21 - 0.21, 16 - 18 regions
+    1: (6e-4, 0.09, 0.27, 23),  # 3.2e-4 - 3.7e-4, 0.057 - 0.070, 0.20 - 0.22, 17 - 19
+    2: (4e-3, 0.06, 0.26, 24),  # 7.5e-4 - 3.0e-3, 0.028 - 0.043, 0.17 - 0.21, 18 - 20
 }
 
 
@@ -369,8 +366,7 @@ def test_bar_with_reduced_iterations(extra):
     rel = ((r.E - r.problem.E_true).abs() / r.problem.E_true).numpy()
     assert np.median(rel) <= median
     assert r.eps_E == pytest.approx(rel.max(), rel=1e-12)
-    # r_p's residual balancing lets some converge within the 10 (5 for the 1-set bar)
-    assert r.iterations <= 10
+    assert r.iterations == 10 and not r.converged
 
 
 @pytest.mark.slow
@@ -761,13 +757,13 @@ def test_l0_resume_continues_bit_for_bit(tmp_path):
     with the moduli, history and evaluation count of an uninterrupted run (one factorization
     more: the first point after the restart is not in the cache)."""
     p = bar_problem(1)
-    settings = Settings(max_iterations=5, inner_iterations=5, progress=False, vtu=False)
+    settings = Settings(max_iterations=6, inner_iterations=5, progress=False, vtu=False)
     straight = run(p, settings, out=tmp_path / "straight")
     callback, Stop = _interrupt_at(4, p)
     with pytest.raises(Stop):
         run(p, settings, out=tmp_path / "killed", callback=callback)
     resumed = run(p, settings, out=tmp_path / "killed", resume=True)
-    assert resumed.resumed_from == 3 and resumed.iterations == straight.iterations == 5
+    assert resumed.resumed_from == 3 and resumed.iterations == straight.iterations == 6
     np.testing.assert_array_equal(resumed.E.numpy(), straight.E.numpy())
     assert resumed.history == straight.history
     assert resumed.evaluations == straight.evaluations
@@ -775,9 +771,8 @@ def test_l0_resume_continues_bit_for_bit(tmp_path):
     saved = json.loads((tmp_path / "killed" / "result.json").read_text())
     assert saved["settings"]["resumed_from"] == 3
     # a larger iteration cap may continue a finished run; other settings may not
-    # (with r_p's residual balancing this run converges in iteration 6)
-    more = run(p, settings.replace(max_iterations=6), out=tmp_path / "killed", resume=True)
-    assert more.resumed_from == 5 and more.iterations == 6
+    more = run(p, settings.replace(max_iterations=7), out=tmp_path / "killed", resume=True)
+    assert more.resumed_from == 6 and more.iterations == 7
     with pytest.raises(TorchFEMError, match="different problem or settings"):
         run(p, settings.replace(inner_iterations=6), out=tmp_path / "killed", resume=True)
     with pytest.raises(TorchFEMError, match="no checkpoint to resume"):

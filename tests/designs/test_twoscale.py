@@ -264,3 +264,14 @@ def test_example_writes_a_printable_beam(tmp_path):
     before, after = (int(v) for v in second.split("mismatch ")[1].split(" voxels")[0].split(" -> "))
     assert after < before and "watertight True, 1 body" in second
     assert (tmp_path / "beam.stl").stat().st_size > 0
+
+
+def test_resume_continues_the_run(tmp_path):
+    """A run stopped after one step and resumed to two equals a run of two steps."""
+    problem = cantilever(8, 4, gamut="analytic")
+    run(problem.replace(max_steps=1), QUIET, out=tmp_path / "a")
+    resumed = run(problem.replace(max_steps=2), QUIET, out=tmp_path / "a", resume=True)
+    straight = run(problem.replace(max_steps=2), QUIET)
+    assert resumed.resumed_from == 5 and resumed.iterations == 10
+    assert resumed.history["compliance"] == pytest.approx(straight.history["compliance"])
+    assert resumed.compliance == pytest.approx(straight.compliance, rel=1e-10)

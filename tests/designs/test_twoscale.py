@@ -132,7 +132,7 @@ def test_retraction_lands_on_the_gamut():
 
 # ------------------------------------------------------------------ Fig. 8 at reduced size
 @pytest.fixture(scope="module")
-def fig8():  # 10 s to 3 min, by the load of the two cores
+def fig8():  # 5 s on two free cores (3 min when others load them)
     """SIMP p = 3 (the compliance design, an independent code) and the two-scale design with
     the analytic and the cubic gamut, on the same 24 × 12 cantilever at half the mass."""
     tw = cantilever(24, 12, max_steps=20)
@@ -148,14 +148,12 @@ def fig8():  # 10 s to 3 min, by the load of the two cores
     return out
 
 
-@pytest.mark.slow
 def test_fig8_analytic_gamut_matches_simp(fig8):
     (c_simp, m_simp), (c, m) = fig8["simp"], fig8["analytic"]
     assert abs(m - m_simp) < 2e-3
     assert abs(c / c_simp - 1) < 0.03, fig8
 
 
-@pytest.mark.slow
 def test_fig8_cubic_gamut_beats_simp(fig8):
     (c_simp, m_simp), (c, m) = fig8["simp"], fig8["2d-cubic"]
     assert abs(m - m_simp) < 2e-3

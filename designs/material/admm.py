@@ -193,8 +193,11 @@ class Admm:
         # residual balancing (Boyd et al. 2011, §3.4.1): a primal residual far above the dual
         # one means the ties D x = P are not enforced; a larger r_p enforces them, and the
         # threshold 2μ/r_p then keeps the support of the pairs that stay tied (P_ij = 0)
-        if s.penalty_growth > 1 and primal / eps_pri > s.penalty_balance * dual / eps_dual:
-            self.r_p = min(self.r_p * s.penalty_growth, self.r_p0 * s.penalty_max)
+        growth = s.penalty_growth
+        if growth is None:  # on with a stated noise level (see Settings.penalty_growth)
+            growth = 2.0 if self.discrepancy is not None else 1.0
+        if growth > 1 and primal / eps_pri > s.penalty_balance * dual / eps_dual:
+            self.r_p = min(self.r_p * growth, self.r_p0 * s.penalty_max)
         if self.it >= s.min_iterations and primal <= eps_pri and dual <= eps_dual and stationary:
             self.stop = "converged"
             return entry

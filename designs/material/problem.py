@@ -104,7 +104,8 @@ class Problem(Config):
         by a search over μ with warm starts, :func:`designs.material.discrepancy.choose_mu`).
     noise : the targets' noise level, σ per displacement component relative to each case's
         largest target displacement (0.01: 1 %), or None when unknown. With a noise level ADMM
-        also stops once the data misfit is at the discrepancy level and the regions settle.
+        also stops once the data misfit is at the discrepancy level and the regions settle,
+        and its r_p adapts by residual balancing (Settings.penalty_growth).
     tau : the discrepancy principle's safety factor τ ≥ 1 (misfit = τ · noise).
     E_init : uniform initial modulus in Pa (default: the best uniform fit of the targets).
     E_true : optional (n_cells,) ground truth in Pa, for ε_E and for synthetic targets.

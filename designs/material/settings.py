@@ -51,8 +51,12 @@ class Settings(Config):
     min_iterations : ADMM iterations before the residual test may stop the run.
     penalty_growth : L0 only: r_p is multiplied by this after an ADMM iteration whose primal
         residual ratio ‖r‖/ε_pri exceeds ``penalty_balance`` times the dual one ‖s‖/ε_dual
-        (residual balancing, Boyd et al. 2011 §3.4.1); 1 keeps the paper's fixed r_p. Without it
-        noisy data keep the ties D x = P unenforced and ADMM runs to its iteration cap.
+        (residual balancing, Boyd et al. 2011 §3.4.1); 1 keeps the paper's fixed r_p. None
+        (default): 2 when the problem states its noise level (``Problem.noise``), else 1.
+        Without it noisy data keep the ties D x = P unenforced and ADMM runs to its iteration
+        cap; on noise-free data the fixed r_p converges as well and to fewer regions (the
+        growing r_p lowers the threshold 2μ/r_p: on the 812-hex figure 38 regions at ε_u
+        2.4 % against 21 at 1.35 %).
     penalty_balance : the residual ratio above which r_p grows.
     penalty_max : r_p grows to at most this multiple of the problem's r_p.
     gtol : L-BFGS-B projected-gradient tolerance.
@@ -86,7 +90,7 @@ class Settings(Config):
     stationarity: PositiveFloat = 0.05
     patience: Iterations = 30
     min_iterations: IterationsOrZero = 2
-    penalty_growth: Annotated[float, Field(ge=1, le=10)] = 2.0
+    penalty_growth: Annotated[float, Field(ge=1, le=10)] | None = None
     penalty_balance: PositiveFloat = 10.0
     penalty_max: Annotated[float, Field(ge=1)] = 1e4
     gtol: NonNegativeFloat = 1e-12

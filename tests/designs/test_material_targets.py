@@ -102,7 +102,7 @@ def test_discrepancy_needs_a_noise_level():
 # Measured on this machine (2 cores, loaded): bar (16, 2, 2), +2 sets, fine-mesh targets with 1 %
 # noise, seed 0, μ = 2e-6: 3 ADMM iterations, 141 evaluations, ε_E 53 % (median 12.5 %), where
 # the same data with the paper's fixed r_p (penalty_growth = 1) took 13 iterations and 480
-# evaluations to ε_E 86 %, and the model's own data 3 iterations and 137 evaluations (ε_E 59 %).
+# evaluations to ε_E 86 %, and the model's own data (fixed r_p) 3 and 140 (ε_E 59 %).
 def test_fine_noisy_fit_converges_like_own_data():
     p = bar_problem(2, shape=SMALL, targets="fine", noise=0.01, seed=0)
     r = run(p, Settings(progress=False, vtu=False, max_iterations=100))

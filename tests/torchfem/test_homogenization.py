@@ -157,7 +157,7 @@ def test_periodic_multigrid_equals_the_direct_solve(shape):
     for rtol, tol in [(1e-6, 1e-11), (1e-11, 1e-13)]:
         C = homogenize(x, backend="multigrid", rtol=rtol)
         torch.testing.assert_close(
-            C.detach(), Cd.detach(), rtol=0, atol=tol * float(Cd.abs().max())
+            C.detach(), Cd.detach(), rtol=0, atol=tol * float(Cd.detach().abs().max())
         )
     (g,) = torch.autograd.grad(C[0, 1] + C[-1, -1], x)  # first order in the CG error
     torch.testing.assert_close(g, gd, rtol=0, atol=1e-10 * float(gd.abs().max()))

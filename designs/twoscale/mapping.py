@@ -42,6 +42,7 @@ class Microstructures:
     voxel_count : voxels of the full-resolution 2D model (``voxels.size``); ``depth`` times
         that in the extruded STL model.
     depth, voxel_size : voxels through the extrusion, voxel edge (mm).
+    decimate : the STL's surface tolerance (mm) for merging triangles (0: every voxel face).
     time_s : seconds for candidates, tiling and assembly.
     """
 
@@ -58,6 +59,7 @@ class Microstructures:
     depth: int
     voxel_size: float
     time_s: float
+    decimate: float = 0.0
 
     def stl_names(self) -> list[str]:
         """One file per printing material: ``stiff.stl``, and ``soft.stl`` unless the soft
@@ -66,13 +68,14 @@ class Microstructures:
 
     def surface(self, material: str):
         """The closed surface (trimesh) of one material (``"stiff"`` or ``"soft"``), the 2D
-        model extruded through ``depth`` voxels, in mm."""
-        from fabrication import voxel_surface
+        model extruded through ``depth`` voxels, in mm, decimated within ``decimate``."""
+        from fabrication import decimate, voxel_surface
 
-        return voxel_surface(
+        mesh = voxel_surface(
             np.repeat(self.printed(material)[:, :, None], self.depth, axis=2),
             voxel_size_mm=self.voxel_size,
         )
+        return decimate(mesh, self.decimate)
 
     def printed(self, material: str) -> np.ndarray:
         """The 2D voxels (bool) of one material as printed: with void as the soft phase, the
@@ -113,7 +116,7 @@ def map_back(p: torch.Tensor, shape, gamut, database, settings) -> Microstructur
     database : a :class:`~designs.twoscale.database.Database` (``voxels`` (n, r, r) bool,
         ``properties`` (n, k) in the gamut's names' order, ``nearest(p, k)``, ``is_void``).
     settings : :class:`~designs.twoscale.Settings` (``candidates``, ``tolerance``, ``seed``,
-        ``depth``, ``voxel_size``).
+        ``depth``, ``voxel_size``, ``decimate``).
     """
     from fabrication import TileLibrary, assemble_voxels, map_cells
 
@@ -144,4 +147,5 @@ def map_back(p: torch.Tensor, shape, gamut, database, settings) -> Microstructur
         depth=int(settings.depth),
         voxel_size=float(settings.voxel_size),
         time_s=time.perf_counter() - t0,
+        decimate=float(settings.decimate),
     )

@@ -199,6 +199,8 @@ class Settings(ComplianceSettings):
     stl : write one STL per material of the full-resolution model (the 2D design extruded).
     depth : voxels through the thickness of the extruded model.
     voxel_size : edge of one voxel in the STL (mm).
+    decimate : merge the STL's triangles while its surface moves less than this (mm;
+        :func:`fabrication.decimate`, manifold3d); 0 keeps every voxel face.
     seed : random seed of the tiling's initial choice.
     """
 
@@ -208,4 +210,5 @@ class Settings(ComplianceSettings):
     stl: bool = True
     depth: Annotated[int, Field(ge=1, le=256)] = 16
     voxel_size: PositiveFloat = 0.1
+    decimate: Annotated[float, Field(ge=0, le=10)] = 0.02
     seed: Annotated[int, Field(ge=0, lt=2**32)] = 0

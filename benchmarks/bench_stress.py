@@ -47,7 +47,7 @@ def _peak_gib() -> float:
 
 def full_run(nelx: int, label: str) -> dict:
     t = time.perf_counter()
-    result = run(lbracket(nelx), Settings(progress=True, plot=False))
+    result = run(lbracket(nelx), Settings(progress=False, plot=False))
     s = result.summary()
     paper = PAPER.get(label, (None, None, None))
     return {
@@ -60,6 +60,7 @@ def full_run(nelx: int, label: str) -> dict:
         "volume_fraction_thresholded": round(s["volume_fraction_thresholded"], 4),
         "max_von_mises": round(s["max_von_mises"], 2),
         "max_von_mises_thresholded": round(s["max_von_mises_thresholded"], 2),
+        "max_von_mises_contour": round(s["max_von_mises_contour"], 2),
         "corrections": s["corrections"],
         "converged": s["converged"],
         "thresholded_within_limit": s["thresholded_within_limit"],

@@ -90,6 +90,7 @@ nav:
   - Verification: verification.md
   - Reproducing the papers: reproducing.md
   - Performance: performance.md
+  - Choosing a solver: solvers.md
   - API reference:
       - torchfem: api/torchfem.md
       - designs: api/designs.md

@@ -143,6 +143,40 @@ def load_toml(path) -> dict:
         raise TorchFEMError(f"{str(path)!r} is not valid TOML: {exc}") from None
 
 
+def problem_from_base(cls, data: dict, path, builtin, sizes) -> Any:
+    """The problem a TOML file's ``data`` describes: ``cls.from_dict(data)``, or, with a
+    ``base = NAME`` key, the built-in problem ``builtin(NAME, **sizes(data))`` with the file's
+    other keys over it. ``sizes`` pops the keys that size the built-in (only when there is a
+    base); a bad name or size is one line naming the file."""
+    base = data.pop("base", None)
+    if base is None:
+        return cls.from_dict(data, source=str(path))
+    kwargs = sizes(data)
+    try:
+        problem = builtin(base, **kwargs)
+    except (TorchFEMError, TypeError) as exc:
+        raise TorchFEMError(f"{str(path)!r}: {exc}") from None
+    return cls.from_dict({**problem.to_dict(), **data}, source=str(path))
+
+
+def size_keys(*keys: str):
+    """A ``sizes`` for :func:`problem_from_base`: pops the given top-level keys."""
+    return lambda data: {k: data.pop(k) for k in keys if k in data}
+
+
+def shape_sizes(path, axes=("nelx", "nely", "nelz")):
+    """A ``sizes`` for :func:`problem_from_base`: pops ``shape = [nx, ny(, nz)]`` and names
+    its entries by ``axes``."""
+
+    def sizes(data: dict) -> dict:
+        shape = data.pop("shape", None)
+        if shape is not None and not isinstance(shape, list):
+            raise TorchFEMError(f"{str(path)!r}: shape = {shape!r}: Input should be a valid list")
+        return {} if shape is None else dict(zip(axes, shape, strict=False))
+
+    return sizes
+
+
 def resolve_file(data: dict, key: str, toml_path, keep=()) -> dict:
     """``data`` (a TOML file's tables) with the file named by ``data[key]`` found relative to
     the TOML file's folder, as a user expects; a name in ``keep`` (a built-in shape, a

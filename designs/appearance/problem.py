@@ -32,7 +32,9 @@ from ..config import (
     Seed,
     UnitInterval,
     load_toml,
+    problem_from_base,
     resolve_file,
+    shape_sizes,
 )
 from ..stress_keys import (
     KsRho,
@@ -210,20 +212,9 @@ class Problem(Config):
         path = Path(path)
         data = load_toml(path)
         data = resolve_file(data, "exemplar", path, keep=PROCEDURAL)
-        base = data.pop("base", None)
-        if base is None:
-            return cls.from_dict(data, source=str(path))
         from .problems import builtin
 
-        shape = data.pop("shape", None)
-        if shape is not None and not isinstance(shape, list):
-            raise TorchFEMError(f"{str(path)!r}: shape = {shape!r}: Input should be a valid list")
-        sizes = {} if shape is None else dict(zip(("nelx", "nely"), shape, strict=False))
-        try:
-            problem = builtin(base, **sizes)
-        except TorchFEMError as exc:
-            raise TorchFEMError(f"{str(path)!r}: {exc}") from None
-        return cls.from_dict({**problem.to_dict(), **data}, source=str(path))
+        return problem_from_base(cls, data, path, builtin, shape_sizes(path, ("nelx", "nely")))
 
 
 # iteration caps of the paper's three levels, coarsest first (§4), and of the C_opt runs

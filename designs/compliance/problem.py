@@ -28,6 +28,8 @@ from ..config import (
     PositiveInt,
     UnitInterval,
     load_toml,
+    problem_from_base,
+    shape_sizes,
 )
 from ..stress_keys import (
     KsRho,
@@ -276,20 +278,9 @@ class Problem(Config):
         path = Path(path)
         data = load_toml(path)
         resolve_masks(data, path, ("loads", "supports", "passive"))
-        base = data.pop("base", None)
-        if base is None:
-            return cls.from_dict(data, source=str(path))
         from .problems import builtin
 
-        shape = data.pop("shape", None)
-        if shape is not None and not isinstance(shape, list):
-            raise TorchFEMError(f"{str(path)!r}: shape = {shape!r}: Input should be a valid list")
-        sizes = {} if shape is None else dict(zip(("nelx", "nely", "nelz"), shape, strict=False))
-        try:
-            problem = builtin(base, **sizes)
-        except TorchFEMError as exc:
-            raise TorchFEMError(f"{str(path)!r}: {exc}") from None
-        return cls.from_dict({**problem.to_dict(), **data}, source=str(path))
+        return problem_from_base(cls, data, path, builtin, shape_sizes(path))
 
 
 @dataclass(frozen=True)

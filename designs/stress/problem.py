@@ -26,6 +26,8 @@ from ..config import (
     PositiveInt,
     UnitInterval,
     load_toml,
+    problem_from_base,
+    size_keys,
 )
 
 
@@ -188,17 +190,9 @@ class Problem(Config):
         path = Path(path)
         data = load_toml(path)
         resolve_masks(data, path, ("loads", "supports", "passive", "outside"))
-        base = data.pop("base", None)
-        if base is None:
-            return cls.from_dict(data, source=str(path))
         from .problems import builtin
 
-        sizes = {k: data.pop(k) for k in ("nelx", "nelz") if k in data}
-        try:
-            problem = builtin(base, **sizes)
-        except (TorchFEMError, TypeError) as exc:
-            raise TorchFEMError(f"{str(path)!r}: {exc}") from None
-        return cls.from_dict({**problem.to_dict(), **data}, source=str(path))
+        return problem_from_base(cls, data, path, builtin, size_keys("nelx", "nelz"))
 
 
 @dataclass(frozen=True)

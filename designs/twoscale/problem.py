@@ -26,6 +26,8 @@ from ..config import (
     PositiveFloat,
     PositiveInt,
     load_toml,
+    problem_from_base,
+    size_keys,
 )
 
 GAMUTS = ("2d-cubic", "analytic")
@@ -163,17 +165,9 @@ class Problem(Config):
         gamut = data.get("gamut")
         if isinstance(gamut, str) and gamut.endswith(".npz") and not Path(gamut).is_absolute():
             data["gamut"] = str((path.parent / gamut).resolve())
-        base = data.pop("base", None)
-        if base is None:
-            return cls.from_dict(data, source=str(path))
         from .problems import builtin
 
-        sizes = {k: data.pop(k) for k in ("nelx", "nely") if k in data}
-        try:
-            problem = builtin(base, **sizes)
-        except (TorchFEMError, TypeError) as exc:
-            raise TorchFEMError(f"{str(path)!r}: {exc}") from None
-        return cls.from_dict({**problem.to_dict(), **data}, source=str(path))
+        return problem_from_base(cls, data, path, builtin, size_keys("nelx", "nely"))
 
 
 @dataclass(frozen=True)

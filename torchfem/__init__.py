@@ -17,6 +17,7 @@ from . import (
 )
 from .assembly import Assembler
 from .elasticity import Elasticity, Solution
+from .error_estimate import ErrorEstimate, energy_error, recovered_stress
 from .errors import ConvergenceError, TorchFEMError, UnderConstrainedError
 from .materials import Anisotropic, Cubic, Isotropic, Orthotropic
 from .mesh import Grid, Mesh
@@ -50,6 +51,7 @@ __all__ = [
     "ConvergenceError",
     "Cubic",
     "Elasticity",
+    "ErrorEstimate",
     "Grid",
     "Isotropic",
     "Mesh",
@@ -60,6 +62,7 @@ __all__ = [
     "TorchFEMError",
     "UnderConstrainedError",
     "elements",
+    "energy_error",
     "filters",
     "interpolation",
     "ks",
@@ -70,6 +73,7 @@ __all__ = [
     "mesh_tools",
     "p_norm",
     "quantities",
+    "recovered_stress",
     "recovery",
     "surface_mass_properties",
     "von_mises",

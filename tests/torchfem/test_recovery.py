@@ -204,7 +204,7 @@ def test_the_docs_page_prints_this_table_and_its_examples_run():
         if key in LE1_BOUNDS:
             assert [float(v) for v in values] == [m for m, _ in LE1_BOUNDS[key]]
     blocks = re.findall(r"```python\n(.*?)```", page, flags=re.S)
-    assert len(blocks) == 2
+    assert len(blocks) == 3  # the third (the error estimate) runs in test_error_estimate.py
     env = {}
     exec(blocks[0], env)
     assert float(env["syy_d"]) == pytest.approx(93.91, abs=0.005)

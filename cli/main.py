@@ -33,6 +33,7 @@ RUNNERS: tuple[str, ...] = (
     "cli.run_stress",
     "cli.run_strength",
     "cli.run_twoscale",
+    "cli.run_shape_edit",
 )
 
 

@@ -36,6 +36,8 @@ Examples
 
 from __future__ import annotations
 
+import os
+import tempfile
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -60,8 +62,10 @@ SURFACE_SUFFIXES = (".stl", ".obj", ".ply", ".off")
 DEFAULT_EDGE_FRACTION = 1 / 40  # default edge length: this fraction of the bounding-box diagonal
 # fTetWild's optimisation settings per quality level: (optimize, stop_energy, num_opt_iter).
 # It stops improving once the worst tet's conformal AMIPS energy is below stop_energy (3 is a
-# regular tetrahedron's), or after num_opt_iter passes. "normal" is fTetWild's own default.
-QUALITY = {"draft": (True, 40.0, 20), "normal": (True, 10.0, 80), "high": (True, 6.0, 160)}
+# regular tetrahedron's), or after num_opt_iter passes. "standard" is fTetWild's own default;
+# on the 38,000-tet opener it took 157 s where "fast" took 7 s (2 loaded cores), for a worst
+# dihedral angle a few degrees better (both above 9 degrees), so "fast" is the default here.
+QUALITY = {"fast": (True, 40.0, 20), "standard": (True, 10.0, 80), "high": (True, 6.0, 160)}
 _INSTALL = "pip install 'torchfem-design[shapeedit]'"
 
 
@@ -400,7 +404,7 @@ def tetrahedralize(
     edge_length: float | None = None,
     order: int = 2,
     check: bool = True,
-    quality: str = "normal",
+    quality: str = "fast",
     epsilon: float = 1e-3,
     threads: int | None = None,
     dtype: torch.dtype = torch.float64,
@@ -420,8 +424,8 @@ def tetrahedralize(
     check : first run :func:`check_surface` (refuses open, non-manifold, flipped, crossing or
         inside-out surfaces with a one-line reason). ``False`` hands any triangle soup to
         fTetWild, which meshes the inside it infers from the winding number.
-    quality : ``"draft"``, ``"normal"`` (fTetWild's defaults) or ``"high"``: how long fTetWild
-        improves the worst tets (see ``QUALITY``).
+    quality : ``"fast"``, ``"standard"`` (fTetWild's own defaults, often 5-20 times slower) or
+        ``"high"``: how long fTetWild improves the worst tets (see ``QUALITY``).
     epsilon : envelope, as a fraction of the bounding-box diagonal: the mesh's boundary lies
         within this distance of the input surface (fTetWild's own default, 1e-3). Smaller keeps
         flat faces flatter, and costs time and tets.
@@ -477,18 +481,26 @@ def tetrahedralize(
     except ImportError:
         raise TorchFEMError(f"tetrahedralize needs pytetwild (fTetWild); {_INSTALL}") from None
     optimize, stop_energy, iterations = QUALITY[quality]
-    nodes, tets = pytetwild.tetrahedralize(
-        v,
-        f.astype(np.int32),
-        edge_length_abs=float(edge_length),
-        epsilon=float(epsilon),
-        optimize=optimize,
-        stop_energy=stop_energy,
-        num_opt_iter=iterations,
-        num_threads=0 if threads is None else int(threads),
-        vtk_ordering=True,  # fTetWild's own order is negatively oriented (checked below)
-        quiet=True,
-    )
+    # fTetWild writes "__tracked_surface.stl" into the working directory: mesh in a
+    # temporary one, so a user's folder gets no stray file (chdir is process-wide)
+    here = os.getcwd()
+    with tempfile.TemporaryDirectory(prefix="torchfem-tetwild-") as scratch:
+        os.chdir(scratch)
+        try:
+            nodes, tets = pytetwild.tetrahedralize(
+                v,
+                f.astype(np.int32),
+                edge_length_abs=float(edge_length),
+                epsilon=float(epsilon),
+                optimize=optimize,
+                stop_energy=stop_energy,
+                num_opt_iter=iterations,
+                num_threads=0 if threads is None else int(threads),
+                vtk_ordering=True,  # fTetWild's own order is negatively oriented (checked below)
+                quiet=True,
+            )
+        finally:
+            os.chdir(here)
     nodes = np.asarray(nodes, dtype=np.float64)
     tets = np.asarray(tets, dtype=np.int64).reshape(-1, 4)
     if len(tets) == 0:

@@ -161,7 +161,7 @@ def test_meshes_at_a_coarse_size(parts, name, edge_length, epsilon):
     part = parts[name]
     s = part.surface
     mesh = tetrahedralize(s.vertices, s.faces, edge_length=edge_length, epsilon=epsilon,
-                          order=2, quality="draft", threads=1)  # fmt: skip
+                          order=2, quality="fast", threads=1)  # fmt: skip
     assert mesh.cell_type == "tetra10" and 500 < mesh.n_cells < 10_000
     vol = mesh.volumes().numpy()
     assert (vol > 0).all()

@@ -129,8 +129,8 @@ def test_empty_and_malformed_surfaces():
         surface_report(np.full((3, 3), np.nan), [[0, 1, 2]])
 
 
-def test_self_intersection_test_is_fast_enough_for_20k_triangles():
-    # not a timing assertion: a 20k-triangle clean surface gives no false crossings
+def test_no_false_crossings_on_a_20k_triangle_sphere():
+    # neighbours touch along every edge; none of that counts as a crossing
     sphere = trimesh.creation.icosphere(subdivisions=5)
     r = surface_report(sphere.vertices, sphere.faces)
     assert r.n_faces == 20480 and r.ok
@@ -194,7 +194,7 @@ def test_pyvista_example_files():
 def test_sphere_volume_and_orientation():
     sphere = trimesh.creation.icosphere(subdivisions=4, radius=0.5)  # 0.2 % below the sphere
     mesh = tetrahedralize(sphere.vertices, sphere.faces, edge_length=0.1, order=1, threads=1,
-                          quality="draft")  # fmt: skip
+                          quality="fast")  # fmt: skip
     assert mesh.cell_type == "tetra" and mesh.dtype == torch.float64
     vol = _volumes(mesh)
     assert (vol > 0).all()
@@ -238,7 +238,7 @@ def test_surface_of_round_trip(tmp_path):
     trimesh.Trimesh(v, f, process=False).export(path)
     v2, f2 = read_surface(path)
     assert surface_report(v2, f2).volume == pytest.approx(6.0, rel=1e-6)
-    linear = tetrahedralize_file(path, edge_length=0.75, order=1, threads=1, quality="draft")
+    linear = tetrahedralize_file(path, edge_length=0.75, order=1, threads=1, quality="fast")
     assert linear.cell_type == "tetra" and _volumes(linear).sum() == pytest.approx(6.0)
     with pytest.raises(TorchFEMError, match="surface_of needs a tetra"):
         from torchfem import Grid
@@ -254,7 +254,7 @@ def test_check_false_meshes_overlapping_parts():
     with pytest.raises(TorchFEMError, match="intersects itself"):
         tetrahedralize(both.vertices, both.faces, edge_length=0.5)
     mesh = tetrahedralize(both.vertices, both.faces, edge_length=0.5, order=1, check=False,
-                          threads=1, quality="draft")  # fmt: skip
+                          threads=1, quality="fast")  # fmt: skip
     assert _volumes(mesh).sum() == pytest.approx(1.5, rel=1e-6)  # fTetWild fills the union
 
 

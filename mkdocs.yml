@@ -86,6 +86,7 @@ nav:
       - Stress constraints: stress.md
       - Strength of thin walls: strength.md
       - Two-scale microstructures: twoscale.md
+      - Shape edits (stress): shapeedit.md
   - Fabrication: fabrication.md
   - Verification: verification.md
   - Reproducing the papers: reproducing.md

@@ -4,7 +4,7 @@ A tet mesh (:func:`torchfem.tetmesh.tetrahedralize` of a closed surface) is cut 
 :class:`Domains`; a :class:`ShapeEditor` scales, turns and moves them and gives the vertex von
 Mises stress after each edit by updating only the stiffness entries the edit touched
 (:class:`torchfem.domain_stiffness.DomainStiffness`); :func:`optimize_scaling` finds the least
-scaling that brings the stress under a threshold (SQP, OSQP); :func:`run_shape_edit` does it all
+scaling that brings the stress under a threshold (SQP, Clarabel); :func:`run_shape_edit` does it all
 and writes the edited surface, the mesh with its fields, a picture and a JSON summary.
 Built-in set-ups: :func:`builtin` (``"opener"``, ``"bird"``). See docs/shapeedit.md.
 """

@@ -12,9 +12,10 @@ starts with the most stressed vertex and gains every vertex that becomes the max
 paper's constrained-vertex set). ∂σ_v/∂s comes from the sensitivities K ∂u/∂s = ∂f/∂s −
 (∂K/∂s) u (eq. 28): ∂K/∂s of a scalable domain from its closed form, of the blending domains
 around it and of the self-weight by central differences (as in the paper), and ∂σ_v/∂(x, u)
-by autograd through the vertex stress. Differences from the paper: the QP (OSQP) carries one
-slack per constraint with a large penalty, so a step that cannot reach the limit within the
-trust region still moves towards it, and each step stays within ``step`` of the last.
+by autograd through the vertex stress. Differences from the paper: the QP (solved by
+Clarabel) carries one slack per constraint with a large penalty, so a step that cannot reach
+the limit within the trust region still moves towards it, and each step stays within
+``step`` of the last.
 Converged when 𝒱 stops growing, the objective changes by less than ``tol`` (relative) and the
 maximum is at the limit (within ``limit_tol``).
 """
@@ -144,39 +145,33 @@ def _stress_jacobian(editor, variables, vertices, u, du_full):
 
 
 def _qp(H, g, J, sigma, limit, lower, upper, penalty=1e4):
-    """Solve min ½ΔᵀHΔ + gᵀΔ + penalty·Σt s.t. (σ + JΔ)/limit − t ≤ 1, t ≥ 0, lower ≤ Δ ≤ upper."""
-    import osqp
+    """Solve min ½ΔᵀHΔ + gᵀΔ + penalty·Σt s.t. (σ + JΔ)/limit − t ≤ 1, t ≥ 0, lower ≤ Δ ≤ upper
+    with Clarabel (an interior-point QP solver: a handful of iterations whatever the scaling)."""
+    import clarabel
 
     n, m = H.shape[0], J.shape[0]
     scale = float(np.mean(np.diag(H))) or 1.0
-    P = sp.block_diag([sp.csc_matrix(H / scale + 1e-9 * np.eye(n)), sp.csc_matrix((m, m))]).tocsc()
+    P = sp.block_diag([sp.csc_matrix(H / scale + 1e-9 * np.eye(n)), sp.csc_matrix((m, m))])
     q = np.concatenate([g / scale, np.full(m, penalty)])
+    eye_n, eye_m = sp.eye(n), sp.eye(m)
     A = sp.vstack(
         [
-            sp.hstack([sp.csc_matrix(J / limit), -sp.eye(m)]),
-            sp.hstack([sp.csc_matrix((m, n)), sp.eye(m)]),
-            sp.hstack([sp.eye(n), sp.csc_matrix((n, m))]),
+            sp.hstack([sp.csc_matrix(J / limit), -eye_m]),  # linearized stress <= limit + slack
+            sp.hstack([sp.csc_matrix((m, n)), -eye_m]),  # slack >= 0
+            sp.hstack([eye_n, sp.csc_matrix((n, m))]),  # Δ <= upper
+            sp.hstack([-eye_n, sp.csc_matrix((n, m))]),  # Δ >= lower
         ]
     ).tocsc()
-    lo = np.concatenate([np.full(m, -np.inf), np.zeros(m), lower])
-    hi = np.concatenate([1 - sigma / limit, np.full(m, np.inf), upper])
-    prob = osqp.OSQP()
-    prob.setup(
-        P=sp.triu(P).tocsc(),
-        q=q,
-        A=A,
-        l=lo,
-        u=hi,
-        verbose=False,
-        eps_abs=1e-10,
-        eps_rel=1e-10,
-        polishing=True,
-        max_iter=50000,
-    )
-    res = prob.solve(raise_error=False)
-    if res.x is None or res.info.status not in ("solved", "solved inaccurate"):
-        raise TorchFEMError(f"the scaling QP failed: OSQP status {res.info.status!r}")
-    return res.x[:n]
+    b = np.concatenate([1 - sigma / limit, np.zeros(m), upper, -lower])
+    settings = clarabel.DefaultSettings()
+    settings.verbose = False
+    settings.tol_gap_abs = settings.tol_gap_rel = settings.tol_feas = 1e-10
+    solution = clarabel.DefaultSolver(
+        sp.triu(P).tocsc(), q, A, b, [clarabel.NonnegativeConeT(A.shape[0])], settings
+    ).solve()
+    if str(solution.status) not in ("Solved", "AlmostSolved"):
+        raise TorchFEMError(f"the scaling QP failed: Clarabel status {solution.status}")
+    return np.asarray(solution.x)[:n]
 
 
 def optimize_scaling(
@@ -202,6 +197,15 @@ def optimize_scaling(
     if max_iter < 1:
         raise TorchFEMError(f"max_iter must be >= 1, got {max_iter}")
     t0 = time.perf_counter()
+    # every step needs 1 + n_vars solves with the new matrix: factorize it (no CG reuse)
+    mode, editor.solver = editor.solver, "direct"
+    try:
+        return _optimize(editor, limit, max_iter, tol, limit_tol, bounds, step, callback, t0)
+    finally:
+        editor.solver = mode
+
+
+def _optimize(editor, limit, max_iter, tol, limit_tol, bounds, step, callback, t0):
     a = editor.analyse()
     before = a.max_von_mises
     optimized = _domains_to_optimize(editor, a, limit)

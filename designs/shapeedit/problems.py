@@ -24,6 +24,7 @@ from .editor import PLA
 __all__ = ["BUILTINS", "Setup", "builtin"]
 
 BUILTINS = ("opener", "bird")
+_TOL = 2e-4  # m: node selection tolerance, above fTetWild's envelope (1e-3 of the diagonal)
 
 
 @dataclass(frozen=True, eq=False)
@@ -69,11 +70,12 @@ def _opener(mesh, part, material) -> Setup:
     f = part.features
     cx, cy, _ = f["ring_centre"]
     r_in = f["ring_inner_radius"]
-    model = Elasticity(mesh, material).fix(where=lambda x: x[:, 0] < 1e-6)
+    # fTetWild places boundary nodes within its envelope (~0.1 mm here) of the surface
+    model = Elasticity(mesh, material).fix(where=lambda x: x[:, 0] < _TOL)
 
     def hole(x):
         rho = ((x[:, 0] - cx) ** 2 + (x[:, 1] - cy) ** 2).sqrt()
-        return (rho < r_in + 1e-5) & (x[:, 0] > cx)
+        return (rho < r_in + _TOL) & (x[:, 0] > cx)
 
     model.add_force(where=hole, force=[0.0, 0.0, -60.0], total=True)
     cuts = [([f["x_handle_neck"], 0, 0], [1, 0, 0]), ([f["x_neck_head"], 0, 0], [1, 0, 0])]
@@ -90,7 +92,7 @@ def _bird(mesh, part, material) -> Setup:
     bx, by, _ = f["base_size"]
     cx, cy, cz = f["body_centre"]
     ax = f["body_radii"][0]
-    model = Elasticity(mesh, material).fix(where=lambda x: x[:, 2] < 1e-6)
+    model = Elasticity(mesh, material).fix(where=lambda x: x[:, 2] < _TOL)
     (x0, y0, z0), (_, _, z1) = leg0
     r = f["leg_radius"]
     top = z0 + 0.75 * (z1 - z0), z0 + 0.95 * (z1 - z0)

@@ -194,3 +194,15 @@ def test_cli_shape_edit_mistakes_are_one_line(tmp_path, capsys):
         assert exc.value.code == 2
         err = capsys.readouterr().err
         assert message in err and "Traceback" not in err and err.count("\n") == 1
+
+
+def test_meshing_leaves_no_file_in_the_working_directory(tmp_path, monkeypatch):
+    import trimesh
+
+    from torchfem.tetmesh import tetrahedralize
+
+    monkeypatch.chdir(tmp_path)
+    box = trimesh.creation.box(extents=(1.0, 1.0, 1.0))
+    mesh = tetrahedralize(box.vertices, box.faces, edge_length=0.5)
+    assert mesh.n_cells > 0
+    assert list(tmp_path.iterdir()) == []  # fTetWild's __tracked_surface.stl went elsewhere

@@ -400,13 +400,14 @@ def _project(q: _QuadratureStress, backend: str) -> torch.Tensor:
     """Nodal σ̄* (n_cases, n_nodes, nv) of the L2 projection (∫ Nᵀ N) σ̄* = ∫ Nᵀ σ_h."""
     mesh, N, dV = q.mesh, q.N, q.dV
     asm = _scalar_assembler(mesh)
-    M = asm.values(torch.einsum("qa,qb,cq->cab", N, N, dV))
+    k = N.shape[1]
+    M = asm.values((dV @ (N[:, :, None] * N[:, None, :]).reshape(len(N), -1)).reshape(-1, k, k))
     if q.chosen is not None:  # nodes outside the chosen cells: the row of σ̄* = 0
         touched = torch.zeros(mesh.n_nodes, dtype=torch.bool, device=mesh.device)
         touched[mesh.cells[q.chosen].reshape(-1)] = True
         M = M.index_add(0, asm.pattern.diagonal_slots, (~touched).to(M))
     n_cases, _, _, nv = q.sigma.shape
-    fe = torch.einsum("qa,lcqv,cq->lcav", N, q.sigma, dV)  # (l, c, k, nv)
+    fe = N.T @ (q.sigma * dV[..., None])  # (l, c, k, nv); a matmul (einsum's path: 7× slower)
     rhs = fe.new_zeros(n_cases, mesh.n_nodes, nv)
     rhs = rhs.index_add(1, mesh.cells.reshape(-1), fe.reshape(n_cases, -1, nv))
     b = rhs.permute(1, 0, 2).reshape(mesh.n_nodes, n_cases * nv).contiguous()

@@ -1,6 +1,6 @@
 """Shape-edit timings (paper 004, Table 2) on the procedural opener at the paper's size.
 
-    .venv/bin/python benchmarks/bench_shapeedit.py [--edge-length 0.00135] [--repeats 3]
+    .venv/bin/python benchmarks/bench_shapeedit.py [--edge-length 0.00142] [--repeats 3]
 
 Prints a table and writes benchmarks/results/shapeedit.json: meshing, set-up (pattern, local
 update structure, coefficients, symbolic factorization), direct assembly from coordinates,
@@ -31,7 +31,7 @@ def median_time(fn, repeats):
 
 def main():
     p = argparse.ArgumentParser()
-    p.add_argument("--edge-length", type=float, default=0.00135)
+    p.add_argument("--edge-length", type=float, default=0.00142)
     p.add_argument("--repeats", type=int, default=3)
     args = p.parse_args()
     torch.set_num_threads(2)
@@ -98,7 +98,8 @@ def main():
     }
     for k, v in rows.items():
         print(f"{k:28s} {v:.4g}" if isinstance(v, float) else f"{k:28s} {v}")
-    out = Path(__file__).parent / "results" / "shapeedit.json"
+    name = "shapeedit.json" if args.edge_length == 0.00142 else f"shapeedit_{args.edge_length}.json"
+    out = Path(__file__).parent / "results" / name
     out.parent.mkdir(exist_ok=True)
     out.write_text(json.dumps(rows, indent=1))
 

@@ -96,7 +96,7 @@ class DomainStiffness:
     >>> mesh = hex_to_tetra(Grid((1, 1, 1)))
     >>> free = torch.ones(mesh.n_dofs, dtype=torch.bool)
     >>> ds = DomainStiffness(mesh, Isotropic(1.0, 0.3), torch.zeros(6, dtype=torch.long), free=free)
-    >>> scaled = ds.values(scales=torch.tensor([[2.0, 1.0, 1.0]]))
+    >>> scaled = ds.values(scales=torch.tensor([[2.0, 1.0, 1.0]])).clone()
     >>> direct = ds.direct_values(mesh.nodes * torch.tensor([2.0, 1.0, 1.0]))
     >>> bool(torch.allclose(scaled, direct, atol=1e-14))
     True
@@ -328,7 +328,8 @@ class DomainStiffness:
         """CSR values (nnz,) of the upper triangle of K for every domain scaled by ``scales``
         (n_domains, 3) along its local axes and rotated by ``rotations`` (n_domains, 3, 3) or
         None; ``override`` maps a domain to blocks assembled otherwise (blended domains, see
-        :meth:`domain_blocks`). The "DD assembly" of the paper."""
+        :meth:`domain_blocks`). The "DD assembly" of the paper. Returns the internal array
+        (the next call overwrites it): copy it to keep it."""
         scales = self._scales(scales)
         for d in range(self.n_domains):
             if override is not None and d in override:
@@ -336,7 +337,7 @@ class DomainStiffness:
             else:
                 self._evaluate_into(d, scales, rotations)
         self._resum_shared()
-        return self._values.clone()
+        return self._values
 
     def update(self, domains, scales=None, rotations=None, *, override=None) -> torch.Tensor:
         """Local update of the last assembled matrix (:meth:`values`, :meth:`direct_values`
@@ -363,11 +364,11 @@ class DomainStiffness:
 
     def direct_values(self, nodes: torch.Tensor, *, straight=None) -> torch.Tensor:
         """CSR values (nnz,) assembled from node coordinates alone (the paper's "direct
-        assembly"), with the same pattern."""
+        assembly"), with the same pattern; the internal array, as :meth:`values`."""
         for d in range(self.n_domains):
             self._write(d, self.domain_blocks(d, nodes, straight=straight))
         self._resum_shared()
-        return self._values.clone()
+        return self._values
 
     def derivative_blocks(self, d: int, scales, axis: int, rotations=None) -> torch.Tensor:
         """∂(blocks of domain d)/∂s_axis (P_d, 3, 3) at ``scales`` (global frame)."""

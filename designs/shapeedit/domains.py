@@ -147,7 +147,27 @@ class Domains:
         slab = np.where(in_slab.any(1), np.argmax(in_slab, 1), -1)
         side = (dist > 0).astype(np.int64) @ (2 ** np.arange(len(planes)))
         groups = np.where(slab >= 0, -1 - slab, side)  # slabs, then side patterns
-        labels = _components(mesh, groups)
+        nearest = -1 - np.argmin(np.abs(dist), 1)  # the slab each cell would join
+        cells = mesh.cells.cpu().numpy()
+        for _ in range(8):
+            labels = _merge_islands(mesh, _components(mesh, groups), groups)
+            # a merged sliver takes its new piece's group (the majority of the piece's cells)
+            shift = groups - groups.min()
+            majority = [np.bincount(shift[labels == d]).argmax() for d in range(labels.max() + 1)]
+            groups = (np.array(majority) + groups.min())[labels]
+            # a slab thinner than a cell lets the pieces on its two sides share nodes: widen it
+            # there, moving the cells at such nodes into the nearest slab
+            scalable = groups >= 0
+            owner = np.full(mesh.n_nodes, -1)
+            clash = np.zeros(mesh.n_nodes, dtype=bool)
+            for d in np.unique(labels[scalable]):
+                nodes = np.unique(cells[labels == d])
+                clash[nodes[owner[nodes] >= 0]] = True
+                owner[nodes] = d
+            move = scalable & clash[cells].any(1)
+            if not move.any():
+                break
+            groups = np.where(move, nearest, groups)
         # number the pieces in order along the first cut's normal (handle, blend, neck, …)
         n0 = planes[0][1] / np.linalg.norm(planes[0][1])
         position = np.bincount(labels, weights=centroids @ n0) / np.bincount(labels)
@@ -308,6 +328,30 @@ def _components(mesh, groups, by: str = "faces") -> np.ndarray:
     graph = sp.csr_matrix((np.ones(keep.sum()), (adj.row[keep], adj.col[keep])), shape=(n, n))
     _, labels = connected_components(graph, directed=False)
     return labels
+
+
+def _merge_islands(mesh, labels: np.ndarray, groups: np.ndarray, ratio: float = 0.1):
+    """Merge the slivers a cut leaves beside its slab — pieces under ``ratio`` of the largest
+    piece of the same group (side pattern or slab) — into the neighbour they share the most
+    faces with; renumber 0 … k − 1."""
+    adj = _face_adjacency(mesh).tocoo()
+    while True:
+        counts = np.bincount(labels)
+        alive = np.nonzero(counts)[0]
+        group_of = {d: groups[np.argmax(labels == d)] for d in alive}
+        largest = {}
+        for d in alive:
+            largest[group_of[d]] = max(largest.get(group_of[d], 0), counts[d])
+        tiny = [d for d in alive if counts[d] < ratio * largest[group_of[d]]]
+        if not tiny:
+            break
+        d = min(tiny, key=lambda k: counts[k])
+        cross = (labels[adj.row] == d) & (labels[adj.col] != d)
+        if not cross.any():
+            break
+        labels = np.where(labels == d, np.bincount(labels[adj.col[cross]]).argmax(), labels)
+    _, labels = np.unique(labels, return_inverse=True)
+    return labels.reshape(-1)
 
 
 def _grow(adjacency: sp.csr_matrix, seed: int, allowed: np.ndarray) -> np.ndarray:

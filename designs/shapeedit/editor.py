@@ -8,9 +8,11 @@ form, the blending domains around it from their new coordinates, the shared inte
 — solves, and returns the von Mises stress at every vertex.
 
 The solve keeps PARDISO's symbolic factorization for the whole session (the pattern never
-changes). After an edit the last numeric factorization preconditions conjugate gradients on the
-new matrix; when that needs more than ``reuse_iterations`` steps the matrix is factorized
-afresh (``solver="direct"`` factorizes every time, as the paper does).
+changes) and factorizes each edited matrix (``solver="direct"``, the paper's way). With
+``solver="reuse"`` the last numeric factorization preconditions conjugate gradients on the
+edited matrix instead, falling back to a factorization after ``reuse_iterations`` steps: it
+wins only for small edits (at 38k T10 cells a 1.3× thickening of the neck needed more than 30
+steps, each a substitution and a product, more than one factorization costs).
 
 Vertex stresses follow the paper (eq. 22): each cell's σ = C B u at its nodes, averaged over
 the cells around a node. Loads given to the model are held as nodal forces of the unedited
@@ -157,7 +159,8 @@ class ShapeEditor:
     monitor : (n_nodes,) bool mask of the vertices whose stress counts (for the maximum and
         the optimizer), or ``"auto"``: all but the nodes of cells that touch a support or a
         loaded node, where the continuum stress is singular and the mesh decides the value.
-    solver : ``"reuse"`` (default; see the module notes) or ``"direct"``.
+    solver : ``"direct"`` (default: factorize each edited matrix) or ``"reuse"`` (see the
+        module notes).
     reuse_iterations : CG steps after which ``"reuse"`` factorizes afresh.
 
     Examples
@@ -183,7 +186,7 @@ class ShapeEditor:
         density: float = PLA_DENSITY,
         gravity=GRAVITY,
         monitor="auto",
-        solver: str = "reuse",
+        solver: str = "direct",
         reuse_iterations: int = 30,
     ):
         mesh = model.mesh
@@ -430,6 +433,20 @@ class ShapeEditor:
                 x = x.index_copy(0, info["mids"], (x[ends[:, 0]] + x[ends[:, 1]]) / 2)
         return x
 
+    def inverted_cells(self, scales=None) -> dict[str, int]:
+        """Per blending domain, how many of its cells the current shape (or ``scales``)
+        inverts (non-positive volume at the corners); empty if none. Scalable domains cannot
+        invert: their scales are positive."""
+        x = self.nodes(scales=scales)
+        out = {}
+        for f in self._blend:
+            corners = x[self.mesh.cells[self.stiffness.cells_of(f)][:, :4]]
+            e = corners[:, 1:] - corners[:, :1]
+            bad = int((torch.linalg.det(e) <= 0).sum())
+            if bad:
+                out[self.domains.names[f]] = bad
+        return out
+
     def edited_mesh(self) -> Mesh:
         """The mesh with the current coordinates."""
         return Mesh(self.nodes(), self.mesh.cells, self.mesh.cell_type)
@@ -515,6 +532,13 @@ class ShapeEditor:
     def analyse(self) -> Analysis:
         """Stress of the current shape: local update of K, solve, vertex von Mises."""
         t0 = time.perf_counter()
+        inverted = self.inverted_cells()
+        if inverted:
+            where = ", ".join(f"{n} cells in {d!r}" for d, n in inverted.items())
+            raise TorchFEMError(
+                f"this shape inverts {where}: the blend cannot bridge so different neighbours; "
+                "undo the edit, scale less, or cut wider blending domains"
+            )
         x = self.nodes()
         values = self._assemble(x)
         F = self.loads + self._gravity_forces(self.state, x)

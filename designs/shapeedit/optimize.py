@@ -77,6 +77,17 @@ def _domains_to_optimize(editor: ShapeEditor, analysis: Analysis, limit: float) 
     return sorted(chosen)
 
 
+def _domain_peaks(editor: ShapeEditor, analysis: Analysis, limit: float) -> list[int]:
+    """The most stressed monitored vertex of every domain whose peak is over the limit."""
+    vm = torch.where(editor.monitor, analysis.von_mises, torch.zeros_like(analysis.von_mises))
+    out = []
+    for nodes in editor._domain_nodes:
+        i = int(torch.argmax(vm[nodes]))
+        if float(vm[nodes[i]]) > limit:
+            out.append(int(nodes[i]))
+    return out
+
+
 def _vertex_cells(mesh, vertices: list[int]):
     """For each vertex, the cells around it and the vertex's local index in each."""
     out = []
@@ -144,25 +155,36 @@ def _stress_jacobian(editor, variables, vertices, u, du_full):
     return value, J
 
 
-def _qp(H, g, J, sigma, limit, lower, upper, penalty=1e4):
-    """Solve min ½ΔᵀHΔ + gᵀΔ + penalty·Σt s.t. (σ + JΔ)/limit − t ≤ 1, t ≥ 0, lower ≤ Δ ≤ upper
-    with Clarabel (an interior-point QP solver: a handful of iterations whatever the scaling)."""
+def _linear_constraints(J, sigma, limit, linearization):
+    """Rows (G, h) of G Δ ≤ h: the stress limit linearized at σ, for ``"stress"`` (the
+    paper's σ + JΔ ≤ limit) or ``"inverse-sqrt"`` (r = (σ/limit)^-½ linearized, r ≥ 1: exact
+    for a bending stress ∝ s⁻², so a step is not cut short by the curvature of σ(s))."""
+    ratio = sigma / limit
+    if linearization == "stress":
+        return J / limit, 1 - ratio
+    # r(Δ) ≈ ratio^-½ − ½ ratio^-3/2 (J/limit) Δ ≥ 1
+    return 0.5 * ratio[:, None] ** -1.5 * (J / limit), ratio**-0.5 - 1
+
+
+def _qp(H, g, G, h, lower, upper, penalty=1e4):
+    """Solve min ½ΔᵀHΔ + gᵀΔ + penalty·Σt s.t. GΔ − t ≤ h, t ≥ 0, lower ≤ Δ ≤ upper with
+    Clarabel (an interior-point QP solver: a handful of iterations whatever the scaling)."""
     import clarabel
 
-    n, m = H.shape[0], J.shape[0]
+    n, m = H.shape[0], G.shape[0]
     scale = float(np.mean(np.diag(H))) or 1.0
     P = sp.block_diag([sp.csc_matrix(H / scale + 1e-9 * np.eye(n)), sp.csc_matrix((m, m))])
     q = np.concatenate([g / scale, np.full(m, penalty)])
     eye_n, eye_m = sp.eye(n), sp.eye(m)
     A = sp.vstack(
         [
-            sp.hstack([sp.csc_matrix(J / limit), -eye_m]),  # linearized stress <= limit + slack
+            sp.hstack([sp.csc_matrix(G), -eye_m]),  # linearized stress limit, with slack
             sp.hstack([sp.csc_matrix((m, n)), -eye_m]),  # slack >= 0
             sp.hstack([eye_n, sp.csc_matrix((n, m))]),  # Δ <= upper
             sp.hstack([-eye_n, sp.csc_matrix((n, m))]),  # Δ >= lower
         ]
     ).tocsc()
-    b = np.concatenate([1 - sigma / limit, np.zeros(m), upper, -lower])
+    b = np.concatenate([h, np.zeros(m), upper, -lower])
     settings = clarabel.DefaultSettings()
     settings.verbose = False
     settings.tol_gap_abs = settings.tol_gap_rel = settings.tol_feas = 1e-10
@@ -182,13 +204,21 @@ def optimize_scaling(
     tol: float = 1e-4,
     limit_tol: float = 2e-3,
     bounds: tuple[float, float] = (0.5, 4.0),
-    step: float = 0.5,
+    step: float = 1.0,
+    linearization: str = "inverse-sqrt",
+    grow: str = "domain-peaks",
     callback=None,
 ) -> ScalingResult:
     """Bring the editor's monitored von Mises maximum under ``limit`` (Pa) by scaling the
     cross-sections of the domains near the peak, changing the shape as little as possible.
 
-    ``bounds`` limit every scale factor, ``step`` each SQP step's change of one; ``callback``
+    ``bounds`` limit every scale factor, ``step`` each SQP step's change of one;
+    ``linearization`` is how the stress limit enters each QP: ``"stress"`` linearizes σ (the
+    paper, eq. 24), ``"inverse-sqrt"`` (default) linearizes (σ/σ_limit)^-½, the same limit
+    but nearly linear in a bending part's scale, so fewer steps reach it; ``grow`` is how
+    the constrained-vertex set grows: ``"peak"`` adds the new maximum (the paper),
+    ``"domain-peaks"`` (default) also the peak of every domain over the limit, so a peak that
+    a step moves to a neighbouring domain is constrained before it appears; ``callback``
     is called with each step's record (a dict, also kept in ``history``). The editor keeps the
     optimized scales (``editor.undo()`` returns to the shape before).
     """
@@ -196,16 +226,26 @@ def optimize_scaling(
         raise TorchFEMError(f"limit must be > 0, got {limit}")
     if max_iter < 1:
         raise TorchFEMError(f"max_iter must be >= 1, got {max_iter}")
+    if grow not in ("peak", "domain-peaks"):
+        raise TorchFEMError(f"grow must be 'peak' or 'domain-peaks', got {grow!r}")
+    if linearization not in ("stress", "inverse-sqrt"):
+        raise TorchFEMError(
+            f"linearization must be 'stress' or 'inverse-sqrt', got {linearization!r}"
+        )
     t0 = time.perf_counter()
     # every step needs 1 + n_vars solves with the new matrix: factorize it (no CG reuse)
     mode, editor.solver = editor.solver, "direct"
     try:
-        return _optimize(editor, limit, max_iter, tol, limit_tol, bounds, step, callback, t0)
+        return _optimize(
+            editor, limit, max_iter, tol, limit_tol, bounds, step, linearization, grow, callback, t0
+        )
     finally:
         editor.solver = mode
 
 
-def _optimize(editor, limit, max_iter, tol, limit_tol, bounds, step, callback, t0):
+def _optimize(
+    editor, limit, max_iter, tol, limit_tol, bounds, step, linearization, grow, callback, t0
+):
     a = editor.analyse()
     before = a.max_von_mises
     optimized = _domains_to_optimize(editor, a, limit)
@@ -228,6 +268,8 @@ def _optimize(editor, limit, max_iter, tol, limit_tol, bounds, step, callback, t
     S0 = editor.state.scales.clone()
     x_ref = editor.nodes()
     vertices = [a.argmax]
+    if grow == "domain-peaks":
+        vertices += [v for v in _domain_peaks(editor, a, limit) if v not in vertices]
     history, objective_prev, converged = [], None, False
     editor.set_scales(S0)  # one undo step for the whole optimization
     it = 0
@@ -253,14 +295,24 @@ def _optimize(editor, limit, max_iter, tol, limit_tol, bounds, step, callback, t
         current = S[d_idx, a_idx].numpy()
         lower = np.maximum(bounds[0] - current, -step)
         upper = np.minimum(bounds[1] - current, step)
-        delta = _qp(H, g, J.numpy(), sigma.numpy(), limit, lower, upper)
+        G, h = _linear_constraints(J.numpy(), sigma.numpy(), limit, linearization)
+        delta = _qp(H, g, G, h, lower, upper)
         S_new = S.clone()
         S_new[d_idx, a_idx] += torch.as_tensor(delta)
+        halvings = 0
+        while editor.inverted_cells(S_new):  # the blend would fold: a shorter step
+            halvings += 1
+            if halvings > 8:
+                raise TorchFEMError(
+                    "every step inverts cells of a blending domain; cut wider blends"
+                )
+            S_new[d_idx, a_idx] = S[d_idx, a_idx] + torch.as_tensor(delta) / 2**halvings
         editor._replace_scales(S_new)
         a = editor.analyse()
-        new_vertex = a.argmax not in vertices
-        if new_vertex:
-            vertices.append(a.argmax)
+        added = [a.argmax] if grow == "peak" else [a.argmax, *_domain_peaks(editor, a, limit)]
+        added = list(dict.fromkeys(v for v in added if v not in vertices))
+        new_vertex = bool(added)
+        vertices += added
         objective = float(((editor.nodes() - x_ref) ** 2).sum())
         record = {
             "iteration": it,

@@ -174,7 +174,7 @@ def stress_png(path, mesh0, mesh1, before, after, result=None) -> Path:
         ax.add_collection3d(poly)
         lo, hi = v.min(0), v.max(0)
         ax.set_xlim(lo[0], hi[0]), ax.set_ylim(lo[1], hi[1]), ax.set_zlim(lo[2], hi[2])
-        ax.set_box_aspect(np.maximum(hi - lo, 1e-3 * (hi - lo).max()))
+        ax.set_box_aspect(np.maximum(hi - lo, 1e-3 * (hi - lo).max()), zoom=1.0)
         ax.set_axis_off()
         ax.view_init(elev=35, azim=-60)
         ax.set_title(f"{title}: max {a.max_von_mises / 1e6:.1f} MPa")
@@ -182,7 +182,7 @@ def stress_png(path, mesh0, mesh1, before, after, result=None) -> Path:
     fig.colorbar(sm, ax=fig.axes, shrink=0.7, label="von Mises stress (MPa)")
     path = Path(path)
     with atomic_path(path) as tmp:
-        fig.savefig(tmp, dpi=110, format="png")
+        fig.savefig(tmp, dpi=110, format="png", bbox_inches="tight")
     plt.close(fig)
     return path
 

@@ -154,6 +154,10 @@ def test_opener_scaling_brings_the_stress_to_the_limit_checked_by_a_fresh_solve(
     assert fresh.max_von_mises <= 55e6 * 1.005
     assert fresh.max_von_mises >= 55e6 * 0.95  # no more material than needed
     assert {"neck", "handle"} & set(result.domains_optimized)
+    # the paper's variant (σ linearized, only the new peak constrained) gets there too
+    paper = ShapeEditor(setup.model, setup.domains)
+    slow = optimize_scaling(paper, 55e6, max_iter=12, linearization="stress", grow="peak", step=0.5)
+    assert paper.check().max_von_mises <= 55e6 * 1.005 and slow.iterations >= result.iterations
 
 
 @pytest.mark.slow
@@ -206,3 +210,12 @@ def test_meshing_leaves_no_file_in_the_working_directory(tmp_path, monkeypatch):
     mesh = tetrahedralize(box.vertices, box.faces, edge_length=0.5)
     assert mesh.n_cells > 0
     assert list(tmp_path.iterdir()) == []  # fTetWild's __tracked_surface.stl went elsewhere
+
+
+def test_docstring_examples_of_the_editor():
+    import doctest
+
+    import designs.shapeedit.editor as editor_module
+
+    result = doctest.testmod(editor_module, optionflags=doctest.ELLIPSIS)
+    assert result.attempted > 0 and result.failed == 0

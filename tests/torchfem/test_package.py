@@ -42,6 +42,7 @@ def test_optim_exports_what_users_call():
     "module",
     [
         "torchfem.assembly",
+        "torchfem.domain_stiffness",
         "torchfem.elasticity",
         "torchfem.filters",
         "torchfem.interpolation",

@@ -95,6 +95,7 @@ def main():
         "constrained_vertices": len(result.constrained_vertices),
         "domains_optimized": len(result.domains_optimized),
         "factorizations": editor.factorizations,
+        "sqp_max_von_mises_mpa": [round(h["max_von_mises"] / 1e6, 2) for h in result.history],
     }
     for k, v in rows.items():
         print(f"{k:28s} {v:.4g}" if isinstance(v, float) else f"{k:28s} {v}")

@@ -278,7 +278,7 @@ def test_home_page_example_runs(site, dom):
 GALLERY = (
     "plot_mbb", "plot_lbracket_bridge", "plot_cantilever3d", "plot_material_l0_vs_l2",
     "plot_appearance_bridge", "plot_appearance_scenarios", "plot_glockenspiel", "plot_bell",
-    "plot_make_it_stand", "plot_stress_lbracket",
+    "plot_make_it_stand", "plot_stress_lbracket", "plot_twoscale_beam", "plot_shape_edit",
 )  # fmt: skip
 
 

@@ -31,8 +31,13 @@ def register(sub) -> None:
         "(cuts normal to x, y or z), e.g. planes:x=0.05,x=0.08",
     )
     bc = p.add_argument_group("supports and loads (with --mesh)")
-    bc.add_argument("--fix", action="append", metavar="LO:HI",
-                    help="clamp the nodes in a box, e.g. -inf,-inf,-inf:0.001,inf,inf")  # fmt: skip
+    bc.add_argument(
+        "--fix",
+        action="append",
+        metavar="LO:HI",
+        help="clamp the nodes in a box, e.g. --fix=-inf,-inf,-inf:0.001,inf,inf (write the = "
+        "when the box starts with a minus)",
+    )
     bc.add_argument("--load", action="append", metavar="LO:HI:FX,FY,FZ",
                     help="a total force (N) spread over the nodes in a box")  # fmt: skip
     mat = p.add_argument_group("material and optimization")

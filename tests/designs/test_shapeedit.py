@@ -219,3 +219,20 @@ def test_docstring_examples_of_the_editor():
 
     result = doctest.testmod(editor_module, optionflags=doctest.ELLIPSIS)
     assert result.attempted > 0 and result.failed == 0
+
+
+@pytest.mark.slow
+def test_the_guide_pages_example_runs(tmp_path, monkeypatch, capsys):
+    import re
+    from pathlib import Path
+
+    from designs.shapeedit import opener
+
+    page = (Path(__file__).parents[2] / "docs" / "shapeedit.md").read_text(encoding="utf-8")
+    code = re.search(r"```python\n(.*?)```", page, re.S).group(1)
+    opener().surface.export(tmp_path / "opener.stl")
+    monkeypatch.chdir(tmp_path)
+    exec(code.replace("edge_length=0.002", "edge_length=0.004"), {})  # a coarser mesh
+    printed = [float(line.split()[0]) for line in capsys.readouterr().out.splitlines()]
+    before, thicker, after = printed
+    assert thicker < before and after <= 55.3

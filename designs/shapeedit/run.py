@@ -40,6 +40,7 @@ class ShapeEditResult:
     error_before: float
     error_after: float
     time_s: float
+    history: list = field(default_factory=list)
     files: dict = field(default_factory=dict)
 
     def summary(self) -> dict:
@@ -101,6 +102,7 @@ def run_shape_edit(
         float(err0.eta.reshape(-1)[0]),
         float(err1.eta.reshape(-1)[0]),
         time.perf_counter() - t0,
+        res.history,
     )
     if out is None:
         return result
@@ -133,8 +135,14 @@ def _write(out: Path, editor, result, mesh0, mesh1, before, after, err, picture)
     )
     if picture:
         files["png"] = stress_png(out / "stress.png", mesh0, mesh1, before, after, result)
-    payload = {"format_version": 1, "method": "shapeedit", **result.summary(),
-               "history_domains": editor.domains.names, "versions": versions()}  # fmt: skip
+    payload = {
+        "format_version": 1,
+        "method": "shapeedit",
+        **result.summary(),
+        "domains": dict(zip(editor.domains.names, editor.domains.kinds, strict=True)),
+        "history": result.history,
+        "versions": versions(),
+    }
     files["json"] = write_atomic(out / "result.json", json.dumps(json_safe(payload), indent=1))
     return {k: str(p) for k, p in files.items()}
 

@@ -236,3 +236,26 @@ def test_the_guide_pages_example_runs(tmp_path, monkeypatch, capsys):
     printed = [float(line.split()[0]) for line in capsys.readouterr().out.splitlines()]
     before, thicker, after = printed
     assert thicker < before and after <= 55.3
+
+
+@pytest.mark.slow
+def test_cli_shape_edit_writes_its_files_and_one_json_object(tmp_path, capsys):
+    import json
+
+    from cli.main import main
+
+    out = tmp_path / "opener"
+    assert main(["run", "shape-edit", "--problem", "opener", "--edge-length", "0.004",
+                 "--out", str(out), "--json"]) == 0  # fmt: skip
+    report = json.loads(capsys.readouterr().out)
+    for key in ("max_von_mises_before", "max_von_mises_after", "iterations",
+                "constrained_vertices", "domains_optimized", "scales", "time_s"):  # fmt: skip
+        assert key in report
+    assert report["max_von_mises_after"] <= 55e6 * 1.005 < report["max_von_mises_before"]
+    for name in ("edited.stl", "edited.vtu", "stress.png", "result.json"):
+        assert (out / name).stat().st_size > 0
+    import meshio
+
+    vtu = meshio.read(out / "edited.vtu")
+    assert {"von_mises_before", "von_mises_after"} <= set(vtu.point_data)
+    assert "error_eta" in vtu.cell_data

@@ -579,6 +579,23 @@ class ShapeEditor:
         i = int(torch.argmax(masked))
         return Analysis(u, vm, float(vm[i]), i, {"total": time.perf_counter() - t0}, "fresh", 0)
 
+    def error_estimate(self, analysis: Analysis | None = None, *, method: str = "projection",
+                       correction: float = 1.5):  # fmt: skip
+        """How far to trust the stress: the recovered-stress energy-norm error (paper §8,
+        :func:`torchfem.error_estimate.energy_error`) of ``analysis`` (a fresh
+        :meth:`analyse` by default) on the current shape. ``correction`` 1.5 is the paper's
+        factor for quadratic tets (the projection alone recovers about half the true error of
+        T10 cells; ``method="patch"``, SPR, about 0.9 of it with ``correction=1``)."""
+        from torchfem.error_estimate import energy_error
+        from torchfem.solution import Solution
+
+        a = self.analyse() if analysis is None else analysis
+        mesh = self.edited_mesh()
+        model = Elasticity(mesh, self.material)
+        u = a.displacements
+        sol = Solution(u[None], torch.zeros_like(u)[None], model, None, None, None, None)
+        return energy_error(sol, method=method, correction=correction)
+
     def _gravity_forces_direct(self, mesh: Mesh) -> torch.Tensor:
         if self.density == 0:
             return torch.zeros_like(self.loads)

@@ -15,7 +15,6 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
-import torch
 
 from torchfem.errors import TorchFEMError
 
@@ -58,17 +57,6 @@ class ShapeEditResult:
         }
 
 
-def _error(editor: ShapeEditor, mesh, u):
-    """The recovered-stress energy-norm error estimate of the shape ``mesh`` for ``u``."""
-    from torchfem import Elasticity
-    from torchfem.error_estimate import energy_error
-    from torchfem.solution import Solution
-
-    model = Elasticity(mesh, editor.material)
-    sol = Solution(u[None], torch.zeros_like(u)[None], model, None, None, None, None)
-    return energy_error(sol)
-
-
 def run_shape_edit(
     editor: ShapeEditor,
     *,
@@ -83,11 +71,11 @@ def run_shape_edit(
     t0 = time.perf_counter()
     before = editor.analyse()
     mesh0 = editor.edited_mesh()
-    err0 = _error(editor, mesh0, before.displacements)
+    err0 = editor.error_estimate(before)
     res = optimize_scaling(editor, limit, max_iter=max_iter, callback=callback)
     fresh = editor.check()
     mesh1 = editor.edited_mesh()
-    err1 = _error(editor, mesh1, fresh.displacements)
+    err1 = editor.error_estimate(fresh)
     names = editor.domains.names
     scales = {names[d]: editor.state.scales[d].tolist() for d in editor.domains.scalable()}
     result = ShapeEditResult(

@@ -29,10 +29,12 @@ import torch
 
 from torchfem import Elasticity, Mesh
 from torchfem.domain_stiffness import DomainStiffness
+from torchfem.elements.isotropic import _lame
 from torchfem.errors import ConvergenceError, TorchFEMError
 from torchfem.linalg.backends import pcg
 from torchfem.linalg.pardiso import PardisoCholesky
 from torchfem.materials import Isotropic
+from torchfem.quantities import von_mises
 
 from .domains import Domains
 
@@ -84,16 +86,15 @@ def vertex_von_mises(mesh, u: torch.Tensor, material, nodes=None) -> torch.Tenso
     ``nodes`` the coordinates (the mesh's by default). Differentiable in ``u`` and ``nodes``."""
     nodes = mesh.nodes if nodes is None else nodes
     stress = _cell_node_stress(mesh.element, nodes[mesh.cells], u[mesh.cells], material)
-    k = mesh.cells.shape[1]
     idx = mesh.cells.reshape(-1)
     total = stress.new_zeros(mesh.n_nodes, 6).index_add(0, idx, stress.reshape(-1, 6))
     count = torch.bincount(idx, minlength=mesh.n_nodes).to(stress)
-    return _von_mises(total / count[:, None]) if k else total[:, 0]
+    return von_mises(total / count[:, None])
 
 
 def _cell_node_stress(element, coords, ue, material) -> torch.Tensor:
     """Voigt stress (n_cells, k, 6) of each cell at its own nodes."""
-    lam, mu = _lame_of(material)
+    lam, mu = _lame(material)
     g, _, _ = element.gradients(coords, points=element.ref_nodes)  # (c, k, k, 3)
     grad_u = torch.einsum("cqai,caj->cqji", g, ue)  # ∂u_j/∂x_i at node q
     eps = 0.5 * (grad_u + grad_u.transpose(-1, -2))
@@ -111,18 +112,6 @@ def _cell_node_stress(element, coords, ue, material) -> torch.Tensor:
         ],
         -1,
     )
-
-
-def _von_mises(s: torch.Tensor) -> torch.Tensor:
-    sx, sy, sz, syz, sxz, sxy = s.unbind(-1)
-    j2 = ((sx - sy) ** 2 + (sy - sz) ** 2 + (sz - sx) ** 2) / 6 + syz**2 + sxz**2 + sxy**2
-    return torch.sqrt(3 * j2 + 1e-300)
-
-
-def _lame_of(material):
-    from torchfem.elements.isotropic import _lame
-
-    return _lame(material)
 
 
 def _first_occurrence(index: torch.Tensor):

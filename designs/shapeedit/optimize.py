@@ -30,8 +30,9 @@ import scipy.sparse as sp
 import torch
 
 from torchfem.errors import TorchFEMError
+from torchfem.quantities import von_mises
 
-from .editor import Analysis, ShapeEditor, _cell_node_stress, _von_mises
+from .editor import Analysis, ShapeEditor, _cell_node_stress
 
 __all__ = ["ScalingResult", "optimize_scaling"]
 
@@ -146,7 +147,7 @@ def _stress_jacobian(editor, variables, vertices, u, du_full):
             mesh.element, x[mesh.cells[cells]], uu[mesh.cells[cells]], editor.material
         )
         out = [sig[local_of[c], k].mean(0) for c, k in around]
-        return _von_mises(torch.stack(out))
+        return von_mises(torch.stack(out))
 
     zero = torch.zeros(len(variables), dtype=torch.float64)
     with torch.no_grad():

@@ -13,6 +13,8 @@ above the interpreter's, and dofs per second of the whole step.
     python benchmarks/bench_core.py             # default sizes, a few minutes on 2 cores
     python benchmarks/bench_core.py --full      # the issue's full sweep (up to 1000x500, 80x40x40)
     python benchmarks/bench_core.py --compare   # also compare the CPU backends at a few sizes
+    python benchmarks/bench_core.py --mg-scaling [--levels]  # matrix-free multigrid 16k to 1M
+                                                # cells: per-cell cost, memory, V-cycle per level
 """
 
 from __future__ import annotations
@@ -252,6 +254,168 @@ def design_loop_2d(shape, threads, steps=4):
     return rows
 
 
+MG_SCALING = ["40x20x20", "80x40x40", "100x100x100"]
+
+
+def mg_scaling_case(shape, threads, repeats, levels):
+    """Warm SIMP steps (uniform ρ = 0.3, solve + adjoint through ``Elasticity.solve``) on the
+    matrix-free multigrid: median wall and CPU seconds, CG iterations, peak RSS (MiB, the whole
+    process), the hierarchy; with ``levels`` also one V-cycle's time per level and part."""
+    import resource
+    import statistics
+    import time
+
+    import torch
+
+    torch.set_default_dtype(torch.float64)
+    torch.set_num_threads(threads)
+    sys.path.insert(0, str(ROOT))
+    from torchfem import Elasticity, Grid, Isotropic
+
+    grid = Grid(shape)
+    model = Elasticity(grid, Isotropic(1.0, 0.3))
+    model.fix(where=lambda x: x[:, 0] < 1e-9)
+    model.add_force(box=([shape[0], 0, 0], [shape[0], 0, shape[2]]), force=[0.0, -1.0, 0.0])
+    model.check_constraints_once()
+
+    def step():
+        rho = torch.full((grid.n_cells,), 0.3, requires_grad=True)
+        sol = model.solve(1e-9 + rho**3 * (1 - 1e-9), backend="multigrid")
+        c = sol.compliance()
+        c.backward()
+        return float(c.detach()), sol.diagnostics.iterations
+
+    step()  # warm-up: imports, the first allocations
+    walls, cpus = [], []
+    for _ in range(repeats):
+        t, c0 = time.perf_counter(), time.process_time()
+        c, its = step()
+        walls.append(time.perf_counter() - t)
+        cpus.append(time.process_time() - c0)
+    s = torch.full((grid.n_cells,), 1e-9 + 0.027 * (1 - 1e-9))
+    t = time.perf_counter()
+    mg = model.grid_multigrid(s)
+    setup = time.perf_counter() - t
+    wall = statistics.median(walls)
+    out = {
+        "grid": "x".join(map(str, shape)),
+        "cells": grid.n_cells,
+        "dofs": grid.n_dofs,
+        "wall": wall,
+        "walls": walls,
+        "cpu": statistics.median(cpus),
+        "ns_per_cell": wall / grid.n_cells * 1e9,
+        "iterations": its,
+        "setup": setup,
+        "compliance": c,
+        "levels": len(mg.levels),
+        "shapes": ["x".join(map(str, lvl.shape)) for lvl in mg.levels],
+        "coarse_dofs": mg.levels[-1].n_dofs,
+        "peak_mib": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024,
+        "load": os.getloadavg(),
+    }
+    if levels:
+        r = torch.randn(grid.n_dofs, 1) * (~model.fixed)[:, None]
+        out["vcycle"] = _vcycle_parts(mg, r, repeats=3)
+        t = time.perf_counter()
+        mg.matvec(r)
+        out["matvec_f64"] = time.perf_counter() - t
+    return out
+
+
+def _vcycle_parts(mg, r, repeats):
+    """Seconds per V-cycle, per level and part: the cycle of ``GridMultigrid._vcycle`` with a
+    timer around each part (the median of ``repeats`` cycles)."""
+    import statistics
+    import time
+    from collections import defaultdict
+
+    import torch
+
+    from torchfem.linalg.multigrid.smoother import chebyshev_smooth
+
+    def timed(parts, key, f):
+        t = time.perf_counter()
+        y = f()
+        parts[key] += time.perf_counter() - t
+        return y
+
+    def cycle(parts, i, b):
+        lvl = mg.levels[i]
+        if i == len(mg.levels) - 1:
+            k = b.shape[-1]
+            solve = lambda: torch.cholesky_solve(b.reshape(-1, k), lvl.chol)  # noqa: E731
+            return timed(parts, (i, "coarse"), solve).reshape(b.shape)
+        x = timed(parts, (i, "smooth"), lambda: chebyshev_smooth(lvl, b, None, mg.degree))
+        res = timed(parts, (i, "residual"), lambda: b - lvl.apply(x))
+        coarse = mg.levels[i + 1]
+        bc = timed(parts, (i, "restrict"), lambda: mg._restrict(lvl, coarse, res))
+        xc = cycle(parts, i + 1, bc)
+        x = timed(parts, (i, "prolong"), lambda: x + mg._prolong(lvl, xc))
+        return timed(parts, (i, "smooth"), lambda: chebyshev_smooth(lvl, b, x, mg.degree))
+
+    b = mg._as_nodes(r).to(mg.precision)
+    runs = []
+    for _ in range(repeats + 1):
+        parts = defaultdict(float)
+        cycle(parts, 0, b)
+        runs.append(parts)
+    runs = runs[1:]  # the first one warms up
+    rows = []
+    for i, lvl in enumerate(mg.levels):
+        row = {"level": i, "shape": "x".join(map(str, lvl.shape))}
+        for part in ("smooth", "residual", "restrict", "prolong", "coarse"):
+            if (i, part) in runs[0]:
+                row[part] = statistics.median(run[(i, part)] for run in runs)
+        rows.append(row)
+    return rows
+
+
+def mg_scaling(args):
+    """The ``--mg-scaling`` tables: one subprocess per grid (its own peak memory)."""
+    rows = []
+    for g in args.grids or MG_SCALING:
+        reps = args.repeat or (2 if _dofs(g) > 1_000_000 else 3)
+        cmd = [sys.executable, __file__, "--mg-case", g, "--threads", str(args.threads)]
+        cmd += ["--repeat", str(reps)] + (["--levels"] if args.levels else [])
+        res = subprocess.run(cmd, capture_output=True, text=True, timeout=args.timeout)
+        if res.returncode != 0:
+            print(f"{g}: failed: {(res.stderr.strip().splitlines() or ['?'])[-1]}", flush=True)
+            continue
+        rows.append(json.loads(res.stdout.strip().splitlines()[-1]))
+    base = next((r for r in rows if r["grid"] == "80x40x40"), rows[0] if rows else None)
+    print(
+        "| grid | cells | dofs | step s (median) | CPU s | CG its | s/CG it | setup s | ns/cell "
+        "| vs 80x40x40 | peak RSS MiB | levels | coarsest (dofs) | load avg |\n"
+        "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"
+    )
+    for r in rows:
+        print(
+            f"| {r['grid']} | {r['cells']:,} | {r['dofs']:,} | {r['wall']:.2f} | {r['cpu']:.2f} "
+            f"| {r['iterations']} | {(r['wall'] - r['setup']) / r['iterations']:.3f} "
+            f"| {r['setup']:.2f} | {r['ns_per_cell']:,.0f} "
+            f"| {r['ns_per_cell'] / base['ns_per_cell']:.2f} | {r['peak_mib']:,.0f} "
+            f"| {r['levels']} | {r['shapes'][-1]} ({r['coarse_dofs']:,}) "
+            f"| {', '.join(f'{v:.2f}' for v in r['load'])} |"
+        )
+    for r in rows if args.levels else []:
+        print(f"\nV-cycle at {r['grid']} (ms; fine matvec, float64: {1e3 * r['matvec_f64']:.1f})")
+        print("\n| level | shape | smooth | residual | restrict | prolong | coarse |")
+        print("|---|---|---|---|---|---|---|")
+        for lv in r["vcycle"]:
+
+            def ms(k, lv=lv):
+                return f"{1e3 * lv[k]:.1f}" if k in lv else "—"
+
+            print(
+                f"| {lv['level']} | {lv['shape']} | {ms('smooth')} | {ms('residual')} | "
+                f"{ms('restrict')} | {ms('prolong')} | {ms('coarse')} |"
+            )
+    if args.json:
+        Path(args.json).write_text(json.dumps(rows, indent=1))
+    return 0
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description="torchfem core benchmark")
     ap.add_argument("--full", action="store_true", help="the full size sweep")
@@ -265,7 +429,23 @@ def main(argv=None):
         action="store_true",
         help="only the 2D design-loop table (appearance sizes): per-solve wall and CPU time",
     )
+    ap.add_argument(
+        "--mg-scaling",
+        action="store_true",
+        help="only the matrix-free multigrid scaling table (3D, 16k to 1M cells)",
+    )
+    ap.add_argument("--levels", action="store_true", help="with --mg-scaling: V-cycle per level")
+    ap.add_argument("--grids", nargs="+", help="with --mg-scaling: grids instead of the default")
+    ap.add_argument("--repeat", type=int, help="with --mg-scaling: timed steps per grid")
+    ap.add_argument("--mg-case", metavar="GRID", help=argparse.SUPPRESS)
     args = ap.parse_args(argv)
+    if args.mg_case:
+        shape = tuple(int(v) for v in args.mg_case.split("x"))
+        out = mg_scaling_case(shape, args.threads, args.repeat or 3, args.levels)
+        print(json.dumps(out))
+        return 0
+    if args.mg_scaling:
+        return mg_scaling(args)
     if args.loop2d:
         print("| grid | dofs | backend | first solve s | wall s/solve | CPU s/solve | CG its |")
         print("|---|---|---|---|---|---|---|")

@@ -25,6 +25,9 @@ from .structured import (
 
 __all__ = ["GridLevel"]
 
+#: cells (times right-hand sides) per slab of :meth:`GridLevel.apply`
+CHUNK_CELLS = 32768
+
 
 @dataclass
 class GridLevel:
@@ -54,19 +57,39 @@ class GridLevel:
     def n_dofs(self) -> int:
         return math.prod(self.node_shape) * self.dim
 
-    def element_apply(self, ue: torch.Tensor) -> torch.Tensor:
-        """K_e u_e for all cells: (n_cells, kd, k) -> (n_cells, kd, k)."""
+    def element_apply(self, ue: torch.Tensor, cells: slice = slice(None)) -> torch.Tensor:
+        """K_e u_e for the cells ``cells`` (all by default): (m, kd, k) -> (m, kd, k)."""
         if self.cells is not None:
-            return torch.bmm(self.cells, ue)
+            return torch.bmm(self.cells[cells], ue)
         m, kd, k = ue.shape
         ye = (ue.transpose(1, 2).reshape(m * k, kd) @ self.Ke).reshape(m, k, kd)
-        return (ye * self.scale[:, None, None]).transpose(1, 2)
+        return (ye * self.scale[cells, None, None]).transpose(1, 2)
 
     def apply(self, u: torch.Tensor) -> torch.Tensor:
-        """A u for node arrays (*node_shape, dim, k), identity on inactive dofs."""
+        """A u for node arrays (*node_shape, dim, k), identity on inactive dofs.
+
+        On the CPU, cells go in slabs along the first axis of about ``CHUNK_CELLS`` cells, so
+        each slab's gathered dofs and element products stay in the cache: on the whole grid
+        they are (n_cells, kd, k) temporaries streamed through memory several times per
+        product, and a float32 product at 100³ cells took 4.6× the time per cell of one at
+        80×40×40 (226 against 49 ns; docs/performance.md, "Multigrid scaling"). On a GPU the
+        whole grid is one batch."""
         a = self.active[..., None]
-        ue = gather(u * a, self.shape, self.offsets)
-        y = scatter(self.element_apply(ue), self.shape, self.offsets, self.dim)
+        ua = u * a
+        per_slab = math.prod(self.shape[1:]) * u.shape[-1]
+        step = max(1, CHUNK_CELLS // per_slab)
+        if step >= self.shape[0] or u.device.type != "cpu":
+            ue = gather(ua, self.shape, self.offsets)
+            y = scatter(self.element_apply(ue), self.shape, self.offsets, self.dim)
+            return torch.where(a, y, u)
+        y = torch.zeros_like(u)
+        cells_per_slab = math.prod(self.shape[1:])
+        for i0 in range(0, self.shape[0], step):
+            i1 = min(i0 + step, self.shape[0])
+            sub = (i1 - i0, *self.shape[1:])
+            ue = gather(ua[i0 : i1 + 1], sub, self.offsets)
+            ye = self.element_apply(ue, slice(i0 * cells_per_slab, i1 * cells_per_slab))
+            scatter(ye, sub, self.offsets, self.dim, out=y[i0 : i1 + 1])
         return torch.where(a, y, u)
 
     def element_diagonal(self) -> torch.Tensor:
@@ -153,16 +176,50 @@ def coarsen(lvl: GridLevel, factors, element, dtype) -> GridLevel:
             Pb = P[child]
             Kc.index_add_(0, parent, Pb.transpose(1, 2) @ Kb @ Pb)
     else:
-        Kf = lvl.cells * (mask[:, :, None] * mask[:, None, :])
-        Kch = group_children(Kf, lvl.shape, factors)  # (mc, nch, kd, kd)
-        Kc = (P.transpose(1, 2)[None] @ Kch @ P[None]).sum(1)
+        Kc = _galerkin_cells(lvl.cells, mask, lvl.shape, factors, P)
     # symmetrize against round-off so the coarse solves stay symmetric
-    Kc = 0.5 * (Kc + Kc.transpose(1, 2))
+    Kc = _symmetrized(Kc)
     shape = coarse_shape(lvl.shape, factors)
     coarse_active = torch.ones(*(n + 1 for n in shape), lvl.dim, dtype=torch.bool, device=Kc.device)
     new = GridLevel(shape, lvl.dim, lvl.offsets, coarse_active, cells=Kc)
     finish_level(new)
     return new
+
+
+def _galerkin_cells(cells, mask, shape, factors, P) -> torch.Tensor:
+    """``Σ_c P_cᵀ (D K_child D) P_c`` per coarse cell (n_coarse, kd, kd) from per-cell matrices
+    ``cells`` (n_cells, kd, kd) and their free-dof masks ``mask`` (n_cells, kd).
+
+    Slabs of coarse cells along the first axis, each about ``CHUNK_CELLS // 16`` of them: the
+    children's matrices of a whole level are (n_coarse, n_children, kd, kd), several of them
+    alive at once, which made this the peak of the setup's memory at 10⁶ cells. The sum over
+    children is one product with the stacked ``[P_1ᵀ … P_nᵀ]`` (kd, n_children · kd)."""
+    nch, kd = P.shape[0], P.shape[1]
+    Pt = P.transpose(1, 2).permute(1, 0, 2).reshape(kd, nch * kd)  # [P_1ᵀ … P_nᵀ]
+    coarse = coarse_shape(shape, factors)
+    fine_per_row = math.prod(shape[1:])
+    step = max(1, (CHUNK_CELLS // 16) // math.prod(coarse[1:]))
+    out = cells.new_empty(math.prod(coarse), kd, kd)
+    per_coarse_row = math.prod(coarse[1:])
+    for j0 in range(0, coarse[0], step):
+        j1 = min(j0 + step, coarse[0])
+        i0, i1 = j0 * factors[0], min(j1 * factors[0], shape[0])
+        rows = slice(i0 * fine_per_row, i1 * fine_per_row)
+        m = mask[rows]
+        Kf = cells[rows] * (m[:, :, None] * m[:, None, :])
+        Kch = group_children(Kf, (i1 - i0, *shape[1:]), factors)  # (mc, nch, kd, kd)
+        Y = (Kch @ P).reshape(-1, nch * kd, kd)
+        out[j0 * per_coarse_row : j1 * per_coarse_row] = Pt @ Y
+    return out
+
+
+def _symmetrized(K: torch.Tensor) -> torch.Tensor:
+    """``(K + Kᵀ) / 2`` for (m, kd, kd), in place, in chunks (no second full-size copy)."""
+    step = max(1, CHUNK_CELLS // 8)
+    for i in range(0, K.shape[0], step):
+        blk = K[i : i + step]
+        blk.copy_(0.5 * (blk + blk.transpose(1, 2)))
+    return K
 
 
 def factor_coarsest(lvl: GridLevel, dtype) -> None:

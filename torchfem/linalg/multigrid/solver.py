@@ -76,12 +76,14 @@ class GridMultigrid:
         self.precision = precision or self.dtype
         self.fine = fine
         levels = build_levels(fine, element, self.dtype, coarse_size)
-        for lvl in levels[:-1]:
-            lvl.bounds = chebyshev_bounds(lvl, self.dtype)
         # the V-cycle's copies in the working precision (the fine one shares the masks)
         self.levels = [
             lvl if self.precision == self.dtype else lvl.to(self.precision) for lvl in levels
         ]
+        # the smoother's bounds (10 % margins) from Lanczos on the working copies: in float32
+        # these products cost half the float64 ones, the largest setup item at 10⁶ cells
+        for lvl, work in zip(levels[:-1], self.levels[:-1], strict=True):
+            lvl.bounds = work.bounds = chebyshev_bounds(work, self.precision)
         self.info: dict = {"levels": len(levels), "shapes": [lvl.shape for lvl in levels]}
 
     # ------------------------------------------------------------------ cycle

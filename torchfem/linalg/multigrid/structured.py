@@ -33,11 +33,13 @@ def gather(u: torch.Tensor, shape, offsets) -> torch.Tensor:
     return ue.reshape(math.prod(shape), len(offsets) * u.shape[-2], u.shape[-1])
 
 
-def scatter(ye: torch.Tensor, shape, offsets, dim: int) -> torch.Tensor:
-    """Node array (*node_shape, dim, k): the sum of cell contributions ``ye`` (n_cells, kd, k)."""
+def scatter(ye: torch.Tensor, shape, offsets, dim: int, out: torch.Tensor | None = None):
+    """Node array (*node_shape, dim, k): the sum of cell contributions ``ye`` (n_cells, kd, k),
+    added into ``out`` when given (a view of a larger node array, e.g. one slab of it)."""
     k = ye.shape[-1]
     ye = ye.reshape(*shape, len(offsets), dim, k)
-    out = ye.new_zeros(*(n + 1 for n in shape), dim, k)
+    if out is None:
+        out = ye.new_zeros(*(n + 1 for n in shape), dim, k)
     d = len(shape)
     for c, o in enumerate(offsets):
         out[_slices(o, shape)] += ye.select(d, c)

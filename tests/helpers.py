@@ -10,7 +10,7 @@ import pytest
 import torch
 
 from cli.main import main
-from torchfem.mesh_tools import hex_to_tetra, hex_to_wedge
+from torchfem.mesh_tools import hex_to_tetra, hex_to_wedge, quad_to_triangle, to_quadratic
 
 ROOT = Path(__file__).resolve().parents[1]
 EXAMPLES = ROOT / "docs" / "examples"
@@ -35,6 +35,23 @@ def usage_error(capsys, argv):
         main(argv)
     assert exc.value.code == 2
     return capsys.readouterr().err
+
+
+def as_cell_type(mesh, cell_type: str):
+    """A quad or hex ``mesh`` split or raised to ``cell_type`` (quad, quad8, triangle, triangle6,
+    hexahedron, tetra, tetra10, wedge, wedge15), on the same corner nodes."""
+    builders = {
+        "quad": lambda m: m,
+        "quad8": to_quadratic,
+        "triangle": lambda m: quad_to_triangle(m, 1),
+        "triangle6": lambda m: quad_to_triangle(m, 2),
+        "hexahedron": lambda m: m,
+        "tetra": lambda m: hex_to_tetra(m, 1),
+        "tetra10": lambda m: hex_to_tetra(m, 2),
+        "wedge": lambda m: hex_to_wedge(m, 1),
+        "wedge15": lambda m: hex_to_wedge(m, 2),
+    }
+    return builders[cell_type](mesh)
 
 
 def volume_meshes(grid):

@@ -15,6 +15,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 import torch
+from helpers import as_cell_type
 from torch.autograd import gradcheck
 
 import torchfem.error_estimate
@@ -28,7 +29,7 @@ from torchfem import (
     energy_error,
     recovered_stress,
 )
-from torchfem.mesh_tools import hex_to_tetra, hex_to_wedge, quad_to_triangle, to_quadratic
+from torchfem.mesh_tools import hex_to_tetra, quad_to_triangle
 
 ALL = ["quad", "quad8", "triangle", "triangle6", "hexahedron", "tetra", "tetra10", "wedge"]
 ALL += ["wedge15"]
@@ -47,18 +48,7 @@ def distorted_mesh(cell_type, shape2=(4, 3), shape3=(3, 2, 2), distort=True):
     if distort:
         x[inside] += 0.2 * torch.sin(2.3 * x[inside] + 0.7 * x[inside].roll(1, 1))
     hexes = Mesh(x, g.cells, g.cell_type)
-    builders = {
-        "quad": lambda m: m,
-        "quad8": to_quadratic,
-        "triangle": lambda m: quad_to_triangle(m, 1),
-        "triangle6": lambda m: quad_to_triangle(m, 2),
-        "hexahedron": lambda m: m,
-        "tetra": lambda m: hex_to_tetra(m, 1),
-        "tetra10": lambda m: hex_to_tetra(m, 2),
-        "wedge": lambda m: hex_to_wedge(m, 1),
-        "wedge15": lambda m: hex_to_wedge(m, 2),
-    }
-    return builders[cell_type](hexes)
+    return as_cell_type(hexes, cell_type)
 
 
 def on_box(mesh):

@@ -9,6 +9,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 import torch
+from helpers import as_cell_type
 from torch.autograd import gradcheck
 
 import torchfem.locate
@@ -30,22 +31,10 @@ ALL += ["wedge15"]
 
 def distorted_mesh(cell_type):
     """A distorted mesh of the type, its quadratic cells curved (the map acts on every node)."""
-    from torchfem.mesh_tools import hex_to_tetra, hex_to_wedge, quad_to_triangle, to_quadratic
 
     dim = 2 if cell_type in ("quad", "quad8", "triangle", "triangle6") else 3
     g = Grid((4, 3) if dim == 2 else (3, 2, 2))
-    builders = {
-        "quad": lambda m: m,
-        "quad8": to_quadratic,
-        "triangle": lambda m: quad_to_triangle(m, 1),
-        "triangle6": lambda m: quad_to_triangle(m, 2),
-        "hexahedron": lambda m: m,
-        "tetra": lambda m: hex_to_tetra(m, 1),
-        "tetra10": lambda m: hex_to_tetra(m, 2),
-        "wedge": lambda m: hex_to_wedge(m, 1),
-        "wedge15": lambda m: hex_to_wedge(m, 2),
-    }
-    base = builders[cell_type](g)
+    base = as_cell_type(g, cell_type)
     x = base.nodes.clone()
     x[:, 0] = x[:, 0] + 0.15 * torch.sin(1.3 * x[:, 1]) + 0.05 * x[:, 0] * x[:, 1]
     x[:, 1] = x[:, 1] + 0.1 * torch.cos(0.9 * x[:, 0])

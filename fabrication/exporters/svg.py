@@ -13,6 +13,11 @@ from ._common import as_cut_paths
 
 CUT_COLOUR = "#ff0000"
 HAIRLINE_MM = 0.01
+# Inkscape draws a 0.01 mm stroke below a pixel wide, so the cut paths would not show at any
+# zoom a person uses (nor in its PNG export); its own hairline mark (one screen pixel at every
+# zoom) makes them visible. The mark does not inherit from the group, so each path carries it;
+# programs that do not know it ignore the unknown property and read the width.
+HAIRLINE_STYLE = "-inkscape-stroke:hairline"
 
 
 def svg_document(cut, margin_mm: float = 1.0) -> str:
@@ -28,7 +33,7 @@ def svg_document(cut, margin_mm: float = 1.0) -> str:
     paths = []
     for i, poly in enumerate(cut.polygons.geoms):
         d = " ".join(_ring(np.asarray(r.coords), x0, y1) for r in (poly.exterior, *poly.interiors))
-        paths.append(f'  <path id="part{i}" d="{d}"/>')
+        paths.append(f'  <path id="part{i}" style="{HAIRLINE_STYLE}" d="{d}"/>')
     return "\n".join(
         [
             '<?xml version="1.0" encoding="UTF-8"?>',

@@ -47,6 +47,10 @@ def test_svg_is_sized_in_mm_without_fill(tmp_path):
     assert 'width="98.0000mm"' in text and 'height="98.0000mm"' in text
     assert 'viewBox="0 0 98.0000 98.0000"' in text
     assert 'fill="none"' in text and 'stroke="#ff0000"' in text
+    # every path carries Inkscape's hairline mark (it does not inherit from the group): without
+    # it Inkscape draws the 0.01 mm stroke below a pixel wide and shows an empty page
+    assert text.count("<path ") == text.count('<path id="part') == len(cut.polygons.geoms)
+    assert text.count('style="-inkscape-stroke:hairline"') == len(cut.polygons.geoms)
     _, svg = svg_rings(tmp_path / "a.svg")
     assert svg.width == pytest.approx(98.0)
 

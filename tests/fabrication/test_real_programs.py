@@ -39,10 +39,30 @@ def test_inkscape_reports_the_size_in_mm(cut, tmp_path):
     assert out.returncode == 0, out.stderr
     w_px, h_px = (float(v) for v in out.stdout.split())
     minx, miny, maxx, maxy = cut.polygons.bounds
-    stroke = 0.01  # the visual bounding box includes the hairline stroke
-    # Inkscape answers in CSS px (96 per inch)
-    assert w_px * 25.4 / 96 == pytest.approx(maxx - minx + stroke, abs=1e-3)
-    assert h_px * 25.4 / 96 == pytest.approx(maxy - miny + stroke, abs=1e-3)
+    # Inkscape answers in CSS px (96 per inch); a hairline adds no width to the visual box
+    assert w_px * 25.4 / 96 == pytest.approx(maxx - minx, abs=1e-3)
+    assert h_px * 25.4 / 96 == pytest.approx(maxy - miny, abs=1e-3)
+
+
+def test_inkscape_draws_the_cut_paths(cut, tmp_path):
+    inkscape = _need("inkscape")
+    export(cut, tmp_path / "a.svg")
+    width_px = 600
+    cmd = [inkscape, "--export-type=png", f"--export-width={width_px}", "--export-filename=a.png"]
+    cmd += ["--export-background=white", "--export-background-opacity=1", "a.svg"]
+    out = _run(cmd, tmp_path)
+    assert out.returncode == 0, out.stderr
+    from PIL import Image
+
+    image = np.asarray(Image.open(tmp_path / "a.png").convert("RGB")).astype(int)
+    # the strokes are red lines about one pixel wide (a 0.01 mm stroke would leave the page
+    # white): the drawn pixels add up to about the cut length in pixels
+    r, g, b = image[..., 0], image[..., 1], image[..., 2]
+    red = (r > 200) & (g < 200) & (g == b)
+    px_per_mm = width_px / float(
+        re.search(r'width="([0-9.]+)mm"', (tmp_path / "a.svg").read_text())[1]
+    )
+    assert red.sum() > 0.7 * cut.cut_length_mm * px_per_mm
 
 
 def _extrusions(gcode):

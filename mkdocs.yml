@@ -88,6 +88,7 @@ nav:
       - Two-scale microstructures: twoscale.md
       - Shape edits (stress): shapeedit.md
   - Fabrication: fabrication.md
+  - Exports in their programs: exports.md
   - Verification: verification.md
   - Reproducing the papers: reproducing.md
   - Performance: performance.md

@@ -293,9 +293,12 @@ def mg_scaling_case(shape, threads, repeats, levels):
         walls.append(time.perf_counter() - t)
         cpus.append(time.process_time() - c0)
     s = torch.full((grid.n_cells,), 1e-9 + 0.027 * (1 - 1e-9))
-    t = time.perf_counter()
-    mg = model.grid_multigrid(s)
-    setup = time.perf_counter() - t
+    setups = []
+    for _ in range(repeats):  # the hierarchy alone (Galerkin levels, bounds, coarse factor)
+        t = time.perf_counter()
+        mg = model.grid_multigrid(s)
+        setups.append(time.perf_counter() - t)
+    setup = statistics.median(setups)
     wall = statistics.median(walls)
     out = {
         "grid": "x".join(map(str, shape)),
@@ -385,7 +388,8 @@ def mg_scaling(args):
         rows.append(json.loads(res.stdout.strip().splitlines()[-1]))
     base = next((r for r in rows if r["grid"] == "80x40x40"), rows[0] if rows else None)
     print(
-        "| grid | cells | dofs | step s (median) | CPU s | CG its | s/CG it | setup s | ns/cell "
+        "| grid | cells | dofs | step s (median) | CPU s | CG its | (step − setup)/its s "
+        "| setup s | ns/cell "
         "| vs 80x40x40 | peak RSS MiB | levels | coarsest (dofs) | load avg |\n"
         "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"
     )

@@ -141,3 +141,48 @@ def test_convergence_error_on_too_few_iterations():
     model.solver_options = {"coarse_size": 60, "max_iter": 1}
     with pytest.raises(ConvergenceError, match="multigrid did not converge"):
         model.solve(simp(grid.n_cells), backend="multigrid")
+
+
+@pytest.mark.parametrize("shape", [(9, 5), (9, 5, 3)], ids=["2d", "3d"])
+def test_slabbed_products_and_coarsening_equal_whole_grid_ones(shape, monkeypatch):
+    """Level products and the Galerkin coarsening in slabs (CHUNK_CELLS) give the whole-grid
+    results: slab seams, odd sizes (void padding), masks and two right-hand sides."""
+    from torchfem.linalg.multigrid import hierarchy
+    from torchfem.linalg.multigrid.structured import group_children, local_prolongations
+
+    grid, model = cantilever(shape)
+    scale = simp(grid.n_cells, 1e-3)
+
+    def build():
+        return GridMultigrid(
+            grid.element,
+            grid.shape,
+            model.fixed,
+            Ke=model.element_stiffness()[0],
+            scale=scale,
+            precision=torch.float64,
+            coarse_size=1,
+        )
+
+    monkeypatch.setattr(hierarchy, "CHUNK_CELLS", 10**9)
+    whole = build()
+    monkeypatch.setattr(hierarchy, "CHUNK_CELLS", 16)  # one first-axis layer per slab
+    slabs = build()
+    assert len(whole.levels) == len(slabs.levels) >= 3
+    for a, b in zip(whole.levels[1:], slabs.levels[1:], strict=True):
+        assert torch.allclose(a.cells, b.cells, rtol=1e-13, atol=1e-13 * a.cells.abs().max())
+    u = torch.randn(grid.n_dofs, 2, dtype=torch.float64)
+    for lvl in slabs.levels[:2]:
+        x = u[: lvl.n_dofs].reshape(*lvl.node_shape, grid.dim, 2)
+        monkeypatch.setattr(hierarchy, "CHUNK_CELLS", 10**9)
+        ref = lvl.apply(x)
+        monkeypatch.setattr(hierarchy, "CHUNK_CELLS", 16)
+        assert torch.allclose(lvl.apply(x), ref, rtol=1e-13, atol=1e-13 * ref.abs().max())
+    # the per-cell coarsening against the plain Σ_c P_cᵀ (D K_child D) P_c
+    lvl, factors = slabs.levels[1], slabs.levels[1].factors
+    P = local_prolongations(grid.element, factors).to(torch.float64)
+    mask = hierarchy.gather(lvl.active[..., None].double(), lvl.shape, lvl.offsets)[..., 0]
+    Kch = group_children(lvl.cells * (mask[:, :, None] * mask[:, None, :]), lvl.shape, factors)
+    plain = (P.transpose(1, 2)[None] @ Kch @ P[None]).sum(1)
+    got = hierarchy._galerkin_cells(lvl.cells, mask, lvl.shape, factors, P)
+    assert torch.allclose(got, plain, rtol=1e-13, atol=1e-13 * plain.abs().max())

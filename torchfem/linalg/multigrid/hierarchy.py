@@ -71,9 +71,9 @@ class GridLevel:
         On the CPU, cells go in slabs along the first axis of about ``CHUNK_CELLS`` cells, so
         each slab's gathered dofs and element products stay in the cache: on the whole grid
         they are (n_cells, kd, k) temporaries streamed through memory several times per
-        product, and a float32 product at 100³ cells took 4.6× the time per cell of one at
-        80×40×40 (226 against 49 ns; docs/performance.md, "Multigrid scaling"). On a GPU the
-        whole grid is one batch."""
+        product, and a float32 product at 100³ cells took 3× the time per cell of one at
+        80×40×40 (125 against 41 ns; docs/performance.md, "Multigrid scaling to 10⁶ cells").
+        On a GPU the whole grid is one batch."""
         a = self.active[..., None]
         ua = u * a
         per_slab = math.prod(self.shape[1:]) * u.shape[-1]

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import argparse
 import contextlib
+import gc
 import io
 import json
 import re
@@ -153,6 +154,9 @@ class Hang(BaseException):
     command catches it)."""
 
 
+_CALLS = 0
+
+
 def call(argv: list[str], max_seconds: float) -> Outcome:
     """Run ``torchfem ARGV`` in-process; an exception other than SystemExit is kept. A command
     still running after ``max_seconds`` is stopped with :class:`Hang`, so a hang fails the
@@ -178,6 +182,12 @@ def call(argv: list[str], max_seconds: float) -> Outcome:
     finally:
         signal.setitimer(signal.ITIMER_REAL, 0)
         signal.signal(signal.SIGALRM, previous)
+    # a run's tensors may sit in reference cycles, which Python's collector (counting objects,
+    # not bytes) frees late: a CI worker once grew past 20 GiB in a fuzz loop and was killed
+    global _CALLS
+    _CALLS += 1
+    if _CALLS % 20 == 0:
+        gc.collect()
     return Outcome(code, out.getvalue(), err.getvalue(), time.perf_counter() - t0, error)
 
 

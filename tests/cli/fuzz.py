@@ -15,7 +15,6 @@ import gc
 import io
 import json
 import re
-import resource
 import signal
 import time
 from dataclasses import dataclass
@@ -156,16 +155,6 @@ class Hang(BaseException):
 
 
 _CALLS = 0
-RUN_MEMORY = 8 * 2**30  # bytes of address space one fuzzed run may add
-
-
-def _address_space() -> int:
-    """The process's virtual size (bytes), from /proc (Linux)."""
-    with open("/proc/self/status") as f:
-        for line in f:
-            if line.startswith("VmSize:"):
-                return int(line.split()[1]) * 1024
-    return 0
 
 
 def call(argv: list[str], max_seconds: float) -> Outcome:
@@ -178,12 +167,6 @@ def call(argv: list[str], max_seconds: float) -> Outcome:
         raise Hang(f"still running after {max_seconds:g} s")
 
     out, err = io.StringIO(), io.StringIO()
-    # each run may take a few GiB of address space beyond what the worker holds: an input
-    # that asks for more ends as the CLI's one-line "out of memory" instead of the OOM killer
-    # taking the whole xdist worker (a fuzzed 'run frequency' once grew a CI worker to 23 GB)
-    soft, hard = resource.getrlimit(resource.RLIMIT_AS)
-    if soft == resource.RLIM_INFINITY:
-        resource.setrlimit(resource.RLIMIT_AS, (_address_space() + RUN_MEMORY, hard))
     previous = signal.signal(signal.SIGALRM, stop)
     signal.setitimer(signal.ITIMER_REAL, max_seconds)
     t0 = time.perf_counter()
@@ -199,7 +182,6 @@ def call(argv: list[str], max_seconds: float) -> Outcome:
     finally:
         signal.setitimer(signal.ITIMER_REAL, 0)
         signal.signal(signal.SIGALRM, previous)
-        resource.setrlimit(resource.RLIMIT_AS, (soft, hard))
     # a run's tensors may sit in reference cycles, which Python's collector (counting objects,
     # not bytes) frees late: a CI worker once grew past 20 GiB in a fuzz loop and was killed
     global _CALLS

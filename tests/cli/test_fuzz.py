@@ -277,7 +277,15 @@ def paths(tmp_path_factory):
         "run compliance",
         "run material",
         "run appearance",
-        "run frequency",
+        pytest.param(
+            "run frequency",
+            # under pytest-xdist in CI a worker running this case grew to 19-23 GB and was
+            # OOM-killed (twice in three runs); alone (-n 0) the same inputs stay under 0.4 GB.
+            # Run it alone until the allocation is found: pytest -n 0 -k "fuzz and frequency"
+            marks=pytest.mark.skipif(
+                "PYTEST_XDIST_WORKER" in os.environ, reason="OOM under xdist; run it with -n 0"
+            ),
+        ),
         "run mass",
         "run stress",
         "run twoscale",

@@ -30,12 +30,12 @@ original = editor.analyse()
 print(f"original: max von Mises {original.max_von_mises / 1e6:.1f} MPa")
 
 # %%
-# An edit by hand: the neck 1.5 times thicker (its axis 2 is z). Only the neck and its two
+# An edit by hand: the neck 1.25 times thicker (its axis 2 is z). Only the neck and its two
 # blending slabs are re-evaluated; the solve starts from the last factorization.
 
-editor.scale("neck", [1.0, 1.0, 1.5])
+editor.scale("neck", [1.0, 1.0, 1.25])
 thicker = editor.analyse()
-print(f"neck x1.5 thick: {thicker.max_von_mises / 1e6:.1f} MPa "
+print(f"neck x1.25 thick: {thicker.max_von_mises / 1e6:.1f} MPa "
       f"({thicker.solver}, {1e3 * sum(thicker.seconds.values()):.0f} ms)")  # fmt: skip
 editor.undo()
 

@@ -301,13 +301,11 @@ def _optimize(
         S_new = S.clone()
         S_new[d_idx, a_idx] += torch.as_tensor(delta)
         halvings = 0
-        while editor.inverted_cells(S_new):  # the blend would fold: a shorter step
+        while editor.inverted_cells(S_new) and halvings <= 8:  # the blend would fold
             halvings += 1
-            if halvings > 8:
-                raise TorchFEMError(
-                    "every step inverts cells of a blending domain; cut wider blends"
-                )
             S_new[d_idx, a_idx] = S[d_idx, a_idx] + torch.as_tensor(delta) / 2**halvings
+        if halvings > 8:  # no step keeps the blends unfolded: stop at the last good shape
+            break
         editor._replace_scales(S_new)
         a = editor.analyse()
         added = [a.argmax] if grow == "peak" else [a.argmax, *_domain_peaks(editor, a, limit)]

@@ -75,10 +75,10 @@ def _box(text: str, what: str):
     return lo, hi
 
 
-def _inside(mesh, lo, hi):
+def _inside(x, lo, hi):
+    """Which of the points ``x`` (n, 3) lie in the box [lo, hi]."""
     import torch
 
-    x = mesh.nodes
     return ((x >= torch.as_tensor(lo)) & (x <= torch.as_tensor(hi))).all(1)
 
 
@@ -157,19 +157,19 @@ def _setup(args):
     model = Elasticity(mesh, material)
     for text in args.fix:
         lo, hi = _box(text, "--fix")
-        sel = _inside(mesh, lo, hi)
+        sel = _inside(mesh.nodes, lo, hi)
         if not bool(sel.any()):
             raise TorchFEMError(f"--fix {text}: no node lies in that box")
-        model.fix(where=lambda x, lo=lo, hi=hi: _inside(mesh, lo, hi))
+        model.fix(where=lambda x, lo=lo, hi=hi: _inside(x, lo, hi))
     for text in args.load:
         parts = text.split(":")
         if len(parts) != 3:
             raise TorchFEMError(f"--load: {text!r} is not LO:HI:FX,FY,FZ")
         lo, hi = _box(":".join(parts[:2]), "--load")
         force = _triple(parts[2], "--load")
-        if not bool(_inside(mesh, lo, hi).any()):
+        if not bool(_inside(mesh.nodes, lo, hi).any()):
             raise TorchFEMError(f"--load {text}: no node lies in that box")
-        model.add_force(where=lambda x, lo=lo, hi=hi: _inside(mesh, lo, hi), force=force.tolist(),
+        model.add_force(where=lambda x, lo=lo, hi=hi: _inside(x, lo, hi), force=force.tolist(),
                         total=True)  # fmt: skip
     return model, _domains(mesh, args.domains)
 

@@ -114,6 +114,16 @@ def _cell_node_stress(element, coords, ue, material) -> torch.Tensor:
     )
 
 
+def _node_volumes(mesh, cells: torch.Tensor, nodes: torch.Tensor) -> torch.Tensor:
+    """∫ N_a dV of ``cells`` on coordinates ``nodes``, summed per node (n_nodes,)."""
+    el = mesh.element
+    pts, wts = el.rule(el.mass_degree)
+    N = torch.as_tensor(el.shape(pts), dtype=nodes.dtype)  # (q, k)
+    _, _, detJ = el.gradients(nodes[cells], points=pts)
+    per = torch.einsum("qa,cq,q->ca", N, detJ, torch.as_tensor(wts, dtype=nodes.dtype))
+    return nodes.new_zeros(mesh.n_nodes).index_add(0, cells.reshape(-1), per.reshape(-1))
+
+
 def _first_occurrence(index: torch.Tensor):
     """Unique values of ``index`` and the position of each one's first occurrence."""
     values, inverse = torch.unique(index, return_inverse=True)
@@ -278,14 +288,7 @@ class ShapeEditor:
 
     def _node_volumes(self, d: int, nodes: torch.Tensor) -> torch.Tensor:
         """∫ N_a dV of domain d's cells, summed per node (n_nodes,): the self-weight lumping."""
-        el = self.mesh.element
-        cells = self.mesh.cells[self.stiffness.cells_of(d)]
-        pts, wts = el.rule(el.mass_degree)
-        N = torch.as_tensor(el.shape(pts), dtype=nodes.dtype)  # (q, k)
-        _, _, detJ = el.gradients(nodes[cells], points=pts)
-        w = torch.as_tensor(wts, dtype=nodes.dtype)
-        per = torch.einsum("qa,cq,q->ca", N, detJ, w)
-        return nodes.new_zeros(self.mesh.n_nodes).index_add(0, cells.reshape(-1), per.reshape(-1))
+        return _node_volumes(self.mesh, self.mesh.cells[self.stiffness.cells_of(d)], nodes)
 
     def _monitor(self, monitor) -> torch.Tensor:
         if isinstance(monitor, str):
@@ -422,11 +425,11 @@ class ShapeEditor:
                 x = x.index_copy(0, info["mids"], (x[ends[:, 0]] + x[ends[:, 1]]) / 2)
         return x
 
-    def inverted_cells(self, scales=None) -> dict[str, int]:
-        """Per blending domain, how many of its cells the current shape (or ``scales``)
-        inverts (non-positive volume at the corners); empty if none. Scalable domains cannot
-        invert: their scales are positive."""
-        x = self.nodes(scales=scales)
+    def inverted_cells(self, scales=None, *, nodes=None) -> dict[str, int]:
+        """Per blending domain, how many of its cells the current shape (or ``scales``, or
+        the coordinates ``nodes``) inverts (non-positive volume at the corners); empty if none.
+        Scalable domains cannot invert: their scales are positive."""
+        x = self.nodes(scales=scales) if nodes is None else nodes
         out = {}
         for f in self._blend:
             corners = x[self.mesh.cells[self.stiffness.cells_of(f)][:, :4]]
@@ -521,14 +524,14 @@ class ShapeEditor:
     def analyse(self) -> Analysis:
         """Stress of the current shape: local update of K, solve, vertex von Mises."""
         t0 = time.perf_counter()
-        inverted = self.inverted_cells()
+        x = self.nodes()
+        inverted = self.inverted_cells(nodes=x)
         if inverted:
             where = ", ".join(f"{n} cells in {d!r}" for d, n in inverted.items())
             raise TorchFEMError(
                 f"this shape inverts {where}: the blend cannot bridge so different neighbours; "
                 "undo the edit, scale less, or cut wider blending domains"
             )
-        x = self.nodes()
         values = self._assemble(x)
         F = self.loads + self._gravity_forces(self.state, x)
         t1 = time.perf_counter()
@@ -588,10 +591,5 @@ class ShapeEditor:
     def _gravity_forces_direct(self, mesh: Mesh) -> torch.Tensor:
         if self.density == 0:
             return torch.zeros_like(self.loads)
-        el = mesh.element
-        pts, wts = el.rule(el.mass_degree)
-        N = torch.as_tensor(el.shape(pts), dtype=torch.float64)
-        _, _, detJ = el.gradients(mesh.nodes[mesh.cells], points=pts)
-        per = torch.einsum("qa,cq,q->ca", N, detJ, torch.as_tensor(wts))
-        vol = per.new_zeros(mesh.n_nodes).index_add(0, mesh.cells.reshape(-1), per.reshape(-1))
+        vol = _node_volumes(mesh, mesh.cells, mesh.nodes)
         return (self.density * vol[:, None] * self.gravity).reshape(-1)

@@ -16,8 +16,6 @@ from pathlib import Path
 
 import numpy as np
 
-from torchfem.errors import TorchFEMError
-
 from .editor import PLA_LIMIT, ShapeEditor
 from .optimize import optimize_scaling
 
@@ -181,9 +179,3 @@ def stress_png(path, mesh0, mesh1, before, after, result=None) -> Path:
         fig.savefig(tmp, dpi=110, format="png", bbox_inches="tight")
     plt.close(fig)
     return path
-
-
-def check_limit(value: float) -> float:
-    if not np.isfinite(value) or value <= 0:
-        raise TorchFEMError(f"the stress threshold must be a positive number, got {value}")
-    return value
